@@ -4,8 +4,12 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use reskill::config::{ConfigError, SceneConfig};
+use reskill::eval::{self, Strategy};
+use reskill::model::Model;
 use reskill::rollout::{self, Summary};
 use reskill::skills::SkillSet;
+use reskill::task::Task;
+use reskill::train::{self, AllocatorName, TrainConfig};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -59,6 +63,66 @@ enum Command {
         #[command(flatten)]
         config: ConfigArgs,
     },
+    /// Learn recovery skills: chain preconditions, discover and cluster failures, then spend the
+    /// budget of REPS queries on the recoveries the allocator picks. Checkpoints after every
+    /// query; `--resume` continues a killed run and ends with the same model.
+    Train {
+        /// Training profile (config/train.yaml is `quick`, config/train-paper.yaml is `paper`).
+        #[arg(long, value_name = "FILE", default_value_os_t = TrainConfig::default_file())]
+        config: PathBuf,
+        /// Model file to write.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// Allocator: metareskill, round-robin or ucb (default from the profile).
+        #[arg(long)]
+        allocator: Option<AllocatorName>,
+        /// Budget in REPS queries (default from the profile).
+        #[arg(long)]
+        budget: Option<usize>,
+        /// Random seed (default from the profile).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Continue from the checkpoint next to --out.
+        #[arg(long)]
+        resume: bool,
+        /// Print the summary as one JSON object.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        task: ConfigArgs,
+    },
+    /// Evaluate a model with the paper's protocol for every strategy: learned recovery, retry,
+    /// recover-to-prev, recover-to-start, no-recovery, open-loop.
+    Evaluate {
+        #[arg(long, value_name = "FILE")]
+        model: PathBuf,
+        /// Seeds (default from the model's profile).
+        #[arg(long)]
+        seeds: Option<usize>,
+        /// Episodes per seed (default from the model's profile).
+        #[arg(long)]
+        episodes: Option<usize>,
+        /// Evaluate on another handle variant than the one trained on.
+        #[arg(long)]
+        handle: Option<String>,
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        task: ConfigArgs,
+    },
+    /// Write the results table (Markdown) and plots (SVG): VoF against REPS queries per
+    /// allocator, and the queries spent per recovery.
+    Report {
+        /// Trained model files (any allocators and seeds).
+        #[arg(long, value_name = "FILE", num_args = 1.., required = true)]
+        models: Vec<PathBuf>,
+        /// An evaluation saved from `reskill evaluate --json`.
+        #[arg(long, value_name = "FILE")]
+        evaluation: Option<PathBuf>,
+        /// Directory for results.md, vof.svg and allocation.svg.
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -89,6 +153,8 @@ enum BenchCommand {
 enum InputError {
     #[error(transparent)]
     Config(#[from] ConfigError),
+    #[error(transparent)]
+    Model(#[from] reskill::model::ModelError),
     #[error("{0}")]
     Flag(String),
 }
@@ -127,8 +193,168 @@ fn progress(len: u64, quiet: bool) -> ProgressBar {
     bar
 }
 
+fn task(config: &ConfigArgs, handle_name: &str) -> Result<Task, InputError> {
+    let (scene, skills) = load(config)?;
+    let handle = handle(&scene, Some(handle_name))?.clone();
+    Ok(Task {
+        scene,
+        skills,
+        handle,
+    })
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Train {
+            config,
+            out,
+            allocator,
+            budget,
+            seed,
+            resume,
+            json,
+            task: task_args,
+        } => {
+            let mut cfg = TrainConfig::load(&config).map_err(InputError::from)?;
+            if let Some(a) = allocator {
+                cfg.allocation.allocator = a;
+            }
+            if let Some(b) = budget {
+                cfg.allocation.budget = b;
+            }
+            if let Some(s) = seed {
+                cfg.seed = s;
+            }
+            cfg.validate(&config).map_err(InputError::from)?;
+            let task = task(&task_args, &cfg.handle)?;
+            let bar = progress(cfg.allocation.budget as u64, json);
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} REPS queries {msg}",
+                )
+                .expect("the progress template is valid"),
+            );
+            bar.set_message("(chaining preconditions, discovering failures)");
+            let start = std::time::Instant::now();
+            let mut timing = Vec::new();
+            let state = train::train(&task, &cfg, &out, resume, &mut |log, wall| {
+                bar.set_position(log.query as u64 + 1);
+                bar.set_message(format!("VoF {:.3}", log.vof));
+                timing.push(wall);
+            });
+            bar.finish_and_clear();
+            let state = state?;
+            let summary = serde_json::json!({
+                "model": out,
+                "queries": state.log.len(),
+                "failure_modes": state.failure_modes.len(),
+                "failures": state.discovery.failures.len(),
+                "precondition_accuracy": state.chain.holdout_accuracy,
+                "initial_vof": state.initial_vof,
+                "vof": state.log.last().map_or(state.initial_vof, |l| l.vof),
+                "query_wall_s": timing,
+                "wall_s": start.elapsed().as_secs_f64(),
+                "peak_rss_mib": reskill::bench::process_usage().1,
+            });
+            if json {
+                println!("{summary}");
+            } else {
+                println!("model written to {}", out.display());
+                let acc: Vec<String> = state
+                    .chain
+                    .preconditions
+                    .iter()
+                    .zip(&state.chain.holdout_accuracy)
+                    .map(|(p, a)| format!("{} {:.1} %", p.name, 100.0 * a))
+                    .collect();
+                println!("preconditions (held-out accuracy): {}", acc.join(", "));
+                println!(
+                    "failures: {} discovered, {} failure modes",
+                    state.discovery.failures.len(),
+                    state.failure_modes.len()
+                );
+                println!(
+                    "VoF {:.3} -> {:.3} over {} REPS queries",
+                    summary["initial_vof"],
+                    summary["vof"],
+                    state.log.len()
+                );
+                for l in &state.log {
+                    println!(
+                        "  query {:3}: recovery ({}, {}) q {:.2} -> {:.2} (upper {:.2}) VoF {:.3}",
+                        l.query, l.failure_mode, l.target, l.q_before, l.q, l.q_upper, l.vof
+                    );
+                }
+            }
+        }
+        Command::Evaluate {
+            model,
+            seeds,
+            episodes,
+            handle: name,
+            json,
+            task: task_args,
+        } => {
+            let model = Model::load(&model).map_err(InputError::from)?;
+            let state = model.state;
+            let seeds = seeds.unwrap_or(state.config.evaluation.seeds);
+            let episodes = episodes.unwrap_or(state.config.evaluation.episodes);
+            if seeds == 0 || episodes == 0 {
+                return Err(
+                    InputError::Flag("--seeds and --episodes must be at least 1".into()).into(),
+                );
+            }
+            let task = task(&task_args, name.as_deref().unwrap_or(&state.config.handle))?;
+            let bar = progress((seeds * episodes * Strategy::ALL.len()) as u64, json);
+            let result = eval::evaluate(&task, &state, &Strategy::ALL, seeds, episodes, &|| {
+                bar.inc(1)
+            });
+            bar.finish_and_clear();
+            let result = result?;
+            if json {
+                println!("{}", serde_json::to_string(&result)?);
+            } else {
+                println!(
+                    "evaluation on {}: {} seeds x {} episodes",
+                    result.handle, seeds, episodes
+                );
+                print!(
+                    "{}",
+                    reskill::report::results_table(&serde_json::to_value(&result)?)
+                );
+            }
+        }
+        Command::Report {
+            models,
+            evaluation,
+            out,
+        } => {
+            let mut runs = Vec::new();
+            for m in &models {
+                let model = Model::load(m).map_err(InputError::from)?;
+                runs.push(reskill::report::Run::of(&model.state));
+            }
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let mut md = String::from("# reskill results\n\n");
+            if let Some(e) = evaluation {
+                let text = std::fs::read_to_string(&e)
+                    .with_context(|| format!("reading {}", e.display()))?;
+                let v: serde_json::Value = serde_json::from_str(&text).map_err(|err| {
+                    InputError::Flag(format!("{}: not an evaluation JSON: {err}", e.display()))
+                })?;
+                md.push_str(&reskill::report::results_table(&v));
+                md.push('\n');
+            }
+            md.push_str(&reskill::report::comparison_table(&runs));
+            md.push_str("\n![VoF](vof.svg)\n\n![allocation](allocation.svg)\n");
+            std::fs::write(out.join("results.md"), &md)?;
+            std::fs::write(out.join("vof.svg"), reskill::report::vof_plot(&runs))?;
+            std::fs::write(
+                out.join("allocation.svg"),
+                reskill::report::allocation_plot(&runs),
+            )?;
+            print!("{md}");
+        }
         Command::Rollout {
             episodes,
             sigma,

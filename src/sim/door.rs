@@ -24,6 +24,8 @@ pub struct Door {
     pub handle_collider: ColliderHandle,
     /// The grasp point in the handle body's frame.
     grasp_local: Vector,
+    /// The grasp point in the world with the handle at rest and the door shut.
+    rest_grasp: Vector,
     latch_angle: f64,
     hinge_limit: f64,
     latched: bool,
@@ -160,6 +162,11 @@ impl Door {
             handle_body,
             handle_collider,
             grasp_local: v(-handle.grasp_offset, 0.0, -handle.standoff),
+            rest_grasp: (pose * Pose::from_translation(hub)).transform_point(v(
+                -handle.grasp_offset,
+                0.0,
+                -handle.standoff,
+            )),
             latch_angle: cfg.latch_angle,
             hinge_limit: cfg.hinge_limit,
             latched: true,
@@ -190,6 +197,12 @@ impl Door {
             .transform_point(self.grasp_local)
     }
 
+    /// Where the grasp point is with the handle at rest and the door shut: the point the skills'
+    /// handle frame is anchored at, whatever the handle and door are doing now.
+    pub fn rest_grasp_point(&self) -> Vector {
+        self.rest_grasp
+    }
+
     /// Engages or releases the latch: the door is held shut while the handle is turned less
     /// than the latch angle and the door is (nearly) closed.
     pub fn update_latch(&mut self, multibodies: &mut MultibodyJointSet) {
@@ -204,10 +217,10 @@ impl Door {
         } else {
             self.hinge_limit as Real
         };
-        if let Some((mb, _)) = multibodies.get_mut(self.multibody) {
-            if let Some(link) = mb.link_mut(self.hinge_link) {
-                link.joint.data.set_limits(JointAxis::AngX, [0.0, upper]);
-            }
+        if let Some((mb, _)) = multibodies.get_mut(self.multibody)
+            && let Some(link) = mb.link_mut(self.hinge_link)
+        {
+            link.joint.data.set_limits(JointAxis::AngX, [0.0, upper]);
         }
     }
 }

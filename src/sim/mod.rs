@@ -292,6 +292,11 @@ impl Sim {
         to_f64(self.door.grasp_point(&self.physics.bodies))
     }
 
+    /// Where the handle's grasp point is at rest with the door shut.
+    pub fn handle_rest_position(&self) -> Vector3<f64> {
+        to_f64(self.door.rest_grasp_point())
+    }
+
     /// The door frame as it stands when shut (the frame the handle is perceived in).
     pub fn door_frame(&self) -> Isometry3<f64> {
         self.placement.frame()
@@ -376,6 +381,27 @@ impl Sim {
         let tcp = self.measured_tcp().translation.vector;
         self.path_length += (tcp - self.last_tcp).norm();
         self.last_tcp = tcp;
+    }
+}
+
+/// A copy that evolves on its own (the physics pipeline holds only scratch space, so the copy
+/// gets a fresh one); the same inputs then give the same results in both.
+impl Clone for Sim {
+    fn clone(&self) -> Self {
+        Sim {
+            physics: self.physics.clone(),
+            pipeline: PhysicsPipeline::new(),
+            params: self.params,
+            gravity: self.gravity,
+            scene: self.scene.clone(),
+            panda: self.panda.clone(),
+            door: self.door.clone(),
+            placement: self.placement,
+            command: self.command.clone(),
+            time: self.time,
+            path_length: self.path_length,
+            last_tcp: self.last_tcp,
+        }
     }
 }
 

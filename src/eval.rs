@@ -1,0 +1,212 @@
+//! Evaluation: the paper's protocol (at most `max_skills` skills per episode, the simulated
+//! estimator halving sigma after every action) for the learned recoveries and the baselines.
+//! All strategies but open-loop run the nominal skill of the highest precondition that holds in
+//! the believed state; they differ in what they do when none holds: stop, retry the failed
+//! skill, or run a learned recovery whose target is fixed (the failed skill's precondition, the
+//! start) or chosen by the skill graph's value iteration (learned).
+//! Every strategy meets the same door placements and noise draws (episode `i` of seed `s` uses
+//! the same random stream whatever the strategy), so their differences are the strategies'.
+
+use crate::episode::episode_rng;
+use crate::estimator::SimulatedEstimator;
+use crate::sim::SimError;
+use crate::task::Task;
+use crate::train::TrainingState;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Keeps evaluation's streams apart from training's.
+const EVAL_STREAM: u64 = 0x6576_616c_0000_0000;
+
+/// A high-level strategy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub enum Strategy {
+    /// On a failure, classify its mode and run the best learned recovery.
+    Learned,
+    /// On a failure, run the last nominal skill again.
+    Retry,
+    /// On a failure, run the learned recovery back to the precondition of the skill that failed.
+    RecoverToPrev,
+    /// On a failure, run the learned recovery back to the first skill's precondition.
+    RecoverToStart,
+    /// Stop at the first failure.
+    NoRecovery,
+    /// The three nominal skills on one estimate, no preconditions checked.
+    OpenLoop,
+}
+
+impl Strategy {
+    pub const ALL: [Strategy; 6] = [
+        Strategy::Learned,
+        Strategy::Retry,
+        Strategy::RecoverToPrev,
+        Strategy::RecoverToStart,
+        Strategy::NoRecovery,
+        Strategy::OpenLoop,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Strategy::Learned => "learned",
+            Strategy::Retry => "retry",
+            Strategy::RecoverToPrev => "recover-to-prev",
+            Strategy::RecoverToStart => "recover-to-start",
+            Strategy::NoRecovery => "no-recovery",
+            Strategy::OpenLoop => "open-loop",
+        }
+    }
+}
+
+/// One evaluation episode's outcome.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Outcome {
+    pub success: bool,
+    pub cost_m: f64,
+    pub skills: usize,
+}
+
+/// Runs one episode of `strategy`.
+pub fn run_episode(
+    task: &Task,
+    model: &TrainingState,
+    strategy: Strategy,
+    sigma: f64,
+    max_skills: usize,
+    seed: u64,
+    index: u64,
+) -> Result<Outcome, SimError> {
+    let mut rng = episode_rng(seed ^ EVAL_STREAM, index);
+    let mut sim = task.new_sim(&mut rng)?;
+    let mut est = SimulatedEstimator::new(sigma);
+    let k = task.skills.nominal.len();
+    let chain = &model.chain;
+    let values = model.graph.value_iteration().ok();
+    let mut skills = 0;
+    let mut last = 0;
+    if strategy == Strategy::OpenLoop {
+        let belief = task.perceive(&sim, &est, &mut rng);
+        for i in 0..k {
+            task.run_nominal(&mut sim, i, &belief);
+        }
+        skills = k;
+    }
+    while strategy != Strategy::OpenLoop && skills < max_skills && !task.door_open(&sim) {
+        let belief = task.perceive(&sim, &est, &mut rng);
+        match chain.highest_holding(&belief.state) {
+            // The goal seems reached but the door is not open: nothing left to try.
+            Some(j) if j == k => break,
+            Some(j) => {
+                task.run_nominal(&mut sim, j, &belief);
+                last = j;
+            }
+            None => match strategy {
+                Strategy::NoRecovery | Strategy::OpenLoop => break,
+                Strategy::Retry => task.run_nominal(&mut sim, last, &belief),
+                Strategy::RecoverToPrev | Strategy::RecoverToStart | Strategy::Learned => {
+                    let m = model.failure_modes.classify(&belief.state);
+                    let target = match strategy {
+                        Strategy::RecoverToPrev => Some(last),
+                        Strategy::RecoverToStart => Some(0),
+                        _ => values.as_ref().and_then(|v| v.best_recovery[m]),
+                    };
+                    let Some(j) = target else {
+                        break;
+                    };
+                    let Some(theta) = model.recovery((m, j)).predict(
+                        &belief.state,
+                        &model.failure_modes.standardizer,
+                        model.config.recovery.neighbours,
+                    ) else {
+                        break;
+                    };
+                    task.run_recovery(&mut sim, &theta);
+                }
+            },
+        }
+        skills += 1;
+        est.after_action();
+    }
+    Ok(Outcome {
+        success: task.door_open(&sim),
+        cost_m: sim.path_length(),
+        skills,
+    })
+}
+
+/// Mean and standard deviation over seeds of one strategy's success rate and cost.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StrategyResult {
+    pub success_rate: f64,
+    pub success_sd: f64,
+    pub cost_m: f64,
+    pub cost_sd: f64,
+}
+
+/// The evaluation table.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Evaluation {
+    pub strategies: BTreeMap<&'static str, StrategyResult>,
+    pub seeds: usize,
+    pub episodes: usize,
+    pub handle: String,
+}
+
+fn mean_sd(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = if xs.len() > 1 {
+        xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    (mean, var.sqrt())
+}
+
+/// Evaluates `strategies` over `seeds` x `episodes` episodes.
+pub fn evaluate(
+    task: &Task,
+    model: &TrainingState,
+    strategies: &[Strategy],
+    seeds: usize,
+    episodes: usize,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<Evaluation, SimError> {
+    let sigma = model.config.sigma;
+    let max_skills = model.config.evaluation.max_skills;
+    let mut table = BTreeMap::new();
+    for &strategy in strategies {
+        let mut rates = vec![];
+        let mut costs = vec![];
+        for seed in 0..seeds as u64 {
+            let outcomes: Vec<Outcome> = (0..episodes as u64)
+                .into_par_iter()
+                .map(|i| {
+                    let o = run_episode(task, model, strategy, sigma, max_skills, seed, i);
+                    on_episode();
+                    o
+                })
+                .collect::<Result<_, _>>()?;
+            let n = outcomes.len() as f64;
+            rates.push(outcomes.iter().filter(|o| o.success).count() as f64 / n);
+            costs.push(outcomes.iter().map(|o| o.cost_m).sum::<f64>() / n);
+        }
+        let (success_rate, success_sd) = mean_sd(&rates);
+        let (cost_m, cost_sd) = mean_sd(&costs);
+        table.insert(
+            strategy.name(),
+            StrategyResult {
+                success_rate,
+                success_sd,
+                cost_m,
+                cost_sd,
+            },
+        );
+    }
+    Ok(Evaluation {
+        strategies: table,
+        seeds,
+        episodes,
+        handle: task.handle.name.clone(),
+    })
+}

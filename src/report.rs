@@ -1,0 +1,262 @@
+//! Results as people read them: the evaluation table in Markdown, and SVG plots of the value of
+//! failures against REPS queries per allocator (mean and min-max band over seeds) and of how
+//! each allocator spent its queries across recoveries (i, j).
+
+use crate::train::TrainingState;
+use std::collections::BTreeMap;
+use std::fmt::Write;
+
+/// One training run as the report sees it.
+pub struct Run {
+    pub allocator: String,
+    pub seed: u64,
+    /// VoF before any query, then after each.
+    pub vof: Vec<f64>,
+    /// Queries spent on each recovery (failure mode, target).
+    pub allocation: BTreeMap<(usize, usize), usize>,
+}
+
+impl Run {
+    pub fn of(state: &TrainingState) -> Self {
+        let mut vof = vec![state.initial_vof];
+        let mut allocation = BTreeMap::new();
+        for r in &state.log {
+            vof.push(r.vof);
+            *allocation.entry((r.failure_mode, r.target)).or_insert(0) += 1;
+        }
+        let name = serde_json::to_value(state.config.allocation.allocator)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default();
+        Run {
+            allocator: name,
+            seed: state.config.seed,
+            vof,
+            allocation,
+        }
+    }
+}
+
+/// The evaluation table (rates in %, costs in m; mean +- sd over seeds).
+pub fn results_table(eval: &serde_json::Value) -> String {
+    let mut s = String::from("| strategy | success % | cost (m) |\n|---|---|---|\n");
+    if let Some(strategies) = eval["strategies"].as_object() {
+        for name in [
+            "learned",
+            "retry",
+            "recover-to-prev",
+            "recover-to-start",
+            "no-recovery",
+            "open-loop",
+        ] {
+            let Some(r) = strategies.get(name) else {
+                continue;
+            };
+            let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+            let _ = writeln!(
+                s,
+                "| {name} | {:.1} +- {:.1} | {:.2} +- {:.2} |",
+                100.0 * f("success_rate"),
+                100.0 * f("success_sd"),
+                f("cost_m"),
+                f("cost_sd")
+            );
+        }
+    }
+    s
+}
+
+/// Per seed: MetaReSkill's final VoF against round-robin's, and the share of the budget
+/// MetaReSkill needed to reach round-robin's best VoF.
+pub fn comparison_table(runs: &[Run]) -> String {
+    let mut s = String::from(
+        "| seed | MetaReSkill final VoF | round-robin final VoF | budget share to reach round-robin's best |\n|---|---|---|---|\n",
+    );
+    let find = |a: &str, seed| runs.iter().find(|r| r.allocator == a && r.seed == seed);
+    let mut seeds: Vec<u64> = runs.iter().map(|r| r.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    for seed in seeds {
+        let (Some(m), Some(rr)) = (find("metareskill", seed), find("round-robin", seed)) else {
+            continue;
+        };
+        let best = rr.vof.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let budget = (m.vof.len() - 1).max(1);
+        let reached = m.vof.iter().position(|&v| v >= best - 1e-12);
+        let share = reached.map_or("not reached".to_string(), |q| {
+            format!("{:.0} %", 100.0 * q as f64 / budget as f64)
+        });
+        let _ = writeln!(
+            s,
+            "| {seed} | {:.3} | {:.3} | {share} |",
+            m.vof.last().copied().unwrap_or(f64::NAN),
+            rr.vof.last().copied().unwrap_or(f64::NAN)
+        );
+    }
+    s
+}
+
+const W: f64 = 640.0;
+const H: f64 = 400.0;
+const PAD: f64 = 60.0;
+const COLOURS: [&str; 4] = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd"];
+
+fn svg_frame(title: &str, x_label: &str, y_label: &str) -> String {
+    format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{W}\" height=\"{H}\" font-family=\"sans-serif\" font-size=\"12\">\n\
+         <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
+         <text x=\"{}\" y=\"20\" text-anchor=\"middle\" font-size=\"14\">{title}</text>\n\
+         <text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{x_label}</text>\n\
+         <text x=\"15\" y=\"{}\" text-anchor=\"middle\" transform=\"rotate(-90 15 {})\">{y_label}</text>\n\
+         <rect x=\"{PAD}\" y=\"{PAD}\" width=\"{}\" height=\"{}\" fill=\"none\" stroke=\"black\"/>\n",
+        W / 2.0,
+        W / 2.0,
+        H - 15.0,
+        H / 2.0,
+        H / 2.0,
+        W - 2.0 * PAD,
+        H - 2.0 * PAD
+    )
+}
+
+/// VoF against REPS queries: per allocator, the mean over seeds and the min-max band.
+pub fn vof_plot(runs: &[Run]) -> String {
+    let mut groups: BTreeMap<&str, Vec<&Run>> = BTreeMap::new();
+    for r in runs {
+        groups.entry(&r.allocator).or_default().push(r);
+    }
+    let len = runs.iter().map(|r| r.vof.len()).max().unwrap_or(1).max(2);
+    let all = runs.iter().flat_map(|r| r.vof.iter().copied());
+    let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
+    let (lo, hi) = if lo < hi {
+        (lo, hi)
+    } else {
+        (lo - 1.0, lo + 1.0)
+    };
+    let x = |q: usize| PAD + (W - 2.0 * PAD) * q as f64 / (len - 1) as f64;
+    let y = |v: f64| H - PAD - (H - 2.0 * PAD) * (v - lo) / (hi - lo);
+    let mut s = svg_frame("Value of failures during training", "REPS queries", "VoF");
+    for (t, v) in [(0usize, lo), (len - 1, hi)] {
+        let _ = writeln!(
+            s,
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{t}</text>",
+            x(t),
+            H - PAD + 15.0
+        );
+        let _ = writeln!(
+            s,
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{v:.2}</text>",
+            PAD - 5.0,
+            y(v) + 4.0
+        );
+    }
+    for (g, (name, rs)) in groups.iter().enumerate() {
+        let colour = COLOURS[g % COLOURS.len()];
+        let at =
+            |q: usize| -> Vec<f64> { rs.iter().filter_map(|r| r.vof.get(q).copied()).collect() };
+        let n = rs.iter().map(|r| r.vof.len()).min().unwrap_or(0);
+        let mut band_hi = String::new();
+        let mut band_lo = Vec::new();
+        let mut mean = String::new();
+        for q in 0..n {
+            let v = at(q);
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            let (a, b) = v
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                    (a.min(x), b.max(x))
+                });
+            let _ = write!(band_hi, "{:.1},{:.1} ", x(q), y(b));
+            band_lo.push(format!("{:.1},{:.1}", x(q), y(a)));
+            let _ = write!(mean, "{:.1},{:.1} ", x(q), y(m));
+        }
+        band_lo.reverse();
+        let _ = writeln!(
+            s,
+            "<polygon points=\"{band_hi}{}\" fill=\"{colour}\" fill-opacity=\"0.2\"/>",
+            band_lo.join(" ")
+        );
+        let _ = writeln!(
+            s,
+            "<polyline points=\"{mean}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"2\"/>"
+        );
+        let _ = writeln!(
+            s,
+            "<text x=\"{:.1}\" y=\"{:.1}\" fill=\"{colour}\">{name} ({} seeds)</text>",
+            PAD + 10.0,
+            PAD + 18.0 * (g + 1) as f64,
+            rs.len()
+        );
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+/// Queries per recovery (i, j), summed over seeds, one bar per allocator.
+pub fn allocation_plot(runs: &[Run]) -> String {
+    let mut totals: BTreeMap<&str, BTreeMap<(usize, usize), usize>> = BTreeMap::new();
+    for r in runs {
+        let t = totals.entry(&r.allocator).or_default();
+        for (&k, &n) in &r.allocation {
+            *t.entry(k).or_insert(0) += n;
+        }
+    }
+    let mut keys: Vec<(usize, usize)> = totals.values().flat_map(|t| t.keys().copied()).collect();
+    keys.sort_unstable();
+    keys.dedup();
+    let max = totals
+        .values()
+        .flat_map(|t| t.values().copied())
+        .max()
+        .unwrap_or(1)
+        .max(1);
+    let groups = totals.len().max(1);
+    let slot = (W - 2.0 * PAD) / keys.len().max(1) as f64;
+    let bar = slot * 0.8 / groups as f64;
+    let mut s = svg_frame(
+        "REPS queries per recovery (failure mode i, target j)",
+        "recovery (i, j)",
+        "queries",
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{max}</text>",
+        PAD - 5.0,
+        PAD + 4.0
+    );
+    for (k, key) in keys.iter().enumerate() {
+        let x0 = PAD + slot * k as f64 + slot * 0.1;
+        let _ = writeln!(
+            s,
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\" font-size=\"9\">{},{}</text>",
+            x0 + slot * 0.4,
+            H - PAD + 14.0,
+            key.0,
+            key.1
+        );
+        for (g, t) in totals.values().enumerate() {
+            let n = t.get(key).copied().unwrap_or(0);
+            let h = (H - 2.0 * PAD) * n as f64 / max as f64;
+            let _ = writeln!(
+                s,
+                "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"{bar:.1}\" height=\"{h:.1}\" fill=\"{}\"/>",
+                x0 + bar * g as f64,
+                H - PAD - h,
+                COLOURS[g % COLOURS.len()]
+            );
+        }
+    }
+    for (g, name) in totals.keys().enumerate() {
+        let _ = writeln!(
+            s,
+            "<text x=\"{:.1}\" y=\"{:.1}\" fill=\"{}\">{name}</text>",
+            W - PAD - 120.0,
+            PAD + 18.0 * (g + 1) as f64,
+            COLOURS[g % COLOURS.len()]
+        );
+    }
+    s.push_str("</svg>\n");
+    s
+}

@@ -1,0 +1,100 @@
+//! The door task as the learning stack sees it: a scene, the nominal skills and a handle, and the
+//! moves the strategies are made of (perceive the handle, run a nominal skill on an estimate,
+//! run a recovery).
+
+use crate::config::{HandleVariant, SceneConfig};
+use crate::episode::sample_placement;
+use crate::estimator::{SimulatedEstimator, handle_frame};
+use crate::hardware::Robot;
+use crate::sim::{Sim, SimError};
+use crate::skills::{self, RECOVERY_DIM, Skill, SkillSet};
+use crate::world::{self, WorldState};
+use nalgebra::{Isometry3, Vector3};
+use rand::Rng;
+
+/// Everything needed to set up and act in an episode.
+#[derive(Clone, Debug)]
+pub struct Task {
+    pub scene: SceneConfig,
+    pub skills: SkillSet,
+    pub handle: HandleVariant,
+}
+
+/// What the robot believes: the true state with the handle where the estimate puts it.
+#[derive(Clone, Copy, Debug)]
+pub struct Belief {
+    pub state: WorldState,
+    pub frame: Isometry3<f64>,
+}
+
+impl Task {
+    /// A fresh episode: a random door placement drawn from `rng`.
+    pub fn new_sim<R: Rng + ?Sized>(&self, rng: &mut R) -> Result<Sim, SimError> {
+        let placement = sample_placement(&self.scene, rng);
+        Sim::new(&self.scene, &self.handle, placement)
+    }
+
+    /// Perceives the handle with the estimator's current noise. One error offsets both what the
+    /// robot believes of the handle now and the handle's rest pose the skills are anchored at.
+    pub fn perceive<R: Rng + ?Sized>(
+        &self,
+        sim: &Sim,
+        estimator: &SimulatedEstimator,
+        rng: &mut R,
+    ) -> Belief {
+        let truth = sim.handle_position();
+        let error = estimator.estimate(&truth, rng) - truth;
+        let mut state = sim.world_state();
+        state.0[world::HANDLE..world::HANDLE + 3].copy_from_slice((truth + error).as_slice());
+        Belief {
+            state,
+            frame: handle_frame(&sim.door_frame(), &(sim.handle_rest_position() + error)),
+        }
+    }
+
+    /// The exact belief (training uses the exact state, as the authors do).
+    pub fn exact(&self, sim: &Sim) -> Belief {
+        Belief {
+            state: sim.world_state(),
+            frame: handle_frame(&sim.door_frame(), &sim.handle_rest_position()),
+        }
+    }
+
+    /// Runs nominal skill `i` relative to the believed handle frame.
+    pub fn run_nominal(&self, sim: &mut Sim, i: usize, belief: &Belief) {
+        // The in-process simulator cannot lose its link, so execution cannot fail.
+        let _ = skills::execute(
+            sim,
+            &self.skills.nominal[i],
+            &belief.frame,
+            &self.skills.timing,
+            &self.scene.gripper,
+        );
+    }
+
+    /// Runs a recovery skill with parameters `theta` from the current TCP pose.
+    pub fn run_recovery(&self, sim: &mut Sim, theta: &[f64; RECOVERY_DIM]) {
+        let skill = Skill::recovery("recovery", theta);
+        let _ = skills::execute(
+            sim,
+            &skill,
+            &Isometry3::identity(),
+            &self.skills.timing,
+            &self.scene.gripper,
+        );
+    }
+
+    /// Moves the TCP by `offset` (in its own frame) before anything else happens: used to vary
+    /// the states the first skill starts from.
+    pub fn displace_tcp(&self, sim: &mut Sim, offset: Vector3<f64>) {
+        let t = &self.skills.timing;
+        let target = sim.tcp_target() * Isometry3::translation(offset.x, offset.y, offset.z);
+        sim.set_tcp_target(target);
+        let _ = sim.advance(t.move_time + t.settle_time);
+    }
+
+    /// Whether the door is open (the true task success).
+    pub fn door_open(&self, sim: &Sim) -> bool {
+        sim.hinge_angle() >= self.scene.door.success_angle
+    }
+}

@@ -1,0 +1,335 @@
+//! The learning stack end to end on a tiny profile: training is deterministic and resumable, the
+//! model file is checked on load and never left half-written, evaluation reports every strategy.
+
+use reskill::config::SceneConfig;
+use reskill::model::{Model, ModelError};
+use reskill::skills::SkillSet;
+use reskill::task::Task;
+use reskill::train::{self, TrainConfig};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn tiny() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/train-tiny.yaml")
+}
+
+fn task(cfg: &TrainConfig) -> Task {
+    let scene = SceneConfig::load(&SceneConfig::default_file()).unwrap();
+    let skills = SkillSet::load(&SkillSet::default_file(), &scene).unwrap();
+    let handle = scene.handle(&cfg.handle).unwrap().clone();
+    Task {
+        scene,
+        skills,
+        handle,
+    }
+}
+
+fn temp_dir(test: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("reskill-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn reskill(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_reskill"))
+        .args(args)
+        .output()
+        .expect("reskill runs")
+}
+
+#[test]
+fn checkpointed_training_continues_exactly() {
+    let cfg = TrainConfig::load(&tiny()).unwrap();
+    let task = task(&cfg);
+    let mut straight = train::prepare(&task, &cfg).unwrap();
+    assert_eq!(
+        straight.chain.preconditions.len(),
+        4,
+        "three skills and the goal"
+    );
+    assert!(!straight.failure_modes.is_empty() && !straight.discovery.failures.is_empty());
+    for _ in 0..cfg.allocation.budget {
+        train::run_query(&task, &mut straight).unwrap();
+    }
+    assert_eq!(straight.log.len(), cfg.allocation.budget);
+
+    // The same run, saved to a checkpoint and read back after the first query.
+    let dir = temp_dir("resume-lib");
+    let ckpt = dir.join("m.json.ckpt");
+    let mut resumed = train::prepare(&task, &cfg).unwrap();
+    train::run_query(&task, &mut resumed).unwrap();
+    Model::new(resumed, false).save(&ckpt).unwrap();
+    let mut resumed = Model::load(&ckpt).unwrap().state;
+    while resumed.log.len() < cfg.allocation.budget {
+        train::run_query(&task, &mut resumed).unwrap();
+    }
+    assert_eq!(
+        serde_json::to_string(&straight).unwrap(),
+        serde_json::to_string(&resumed).unwrap()
+    );
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_model_file() {
+    let dir = temp_dir("resume-cli");
+    let (a, b) = (dir.join("a.json"), dir.join("b.json"));
+    let cfg = tiny();
+    let cfg = cfg.to_str().unwrap();
+    let o = reskill(&[
+        "train",
+        "--config",
+        cfg,
+        "--out",
+        a.to_str().unwrap(),
+        "--budget",
+        "4",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    let mut child = Command::new(env!("CARGO_BIN_EXE_reskill"))
+        .args([
+            "train",
+            "--config",
+            cfg,
+            "--out",
+            b.to_str().unwrap(),
+            "--budget",
+            "4",
+            "--json",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it once a checkpoint holds at least one completed query.
+    let ckpt = train::checkpoint_path(&b);
+    let deadline = Instant::now() + Duration::from_secs(240);
+    loop {
+        if let Ok(m) = Model::load(&ckpt)
+            && !m.state.log.is_empty()
+        {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no checkpoint with a query appeared"
+        );
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "training ended before it could be killed"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!b.exists(), "no model before training completes");
+    let kept = Model::load(&ckpt).unwrap().state.log.len();
+    assert!((1..4).contains(&kept), "the checkpoint kept {kept} queries");
+
+    let o = reskill(&[
+        "train",
+        "--config",
+        cfg,
+        "--out",
+        b.to_str().unwrap(),
+        "--budget",
+        "4",
+        "--resume",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        std::fs::read(&a).unwrap(),
+        std::fs::read(&b).unwrap(),
+        "resumed model differs"
+    );
+    assert!(
+        !ckpt.exists(),
+        "the checkpoint is removed once the model is written"
+    );
+
+    // The model evaluates: one object with every strategy, rates within [0, 1].
+    let o = reskill(&[
+        "evaluate",
+        "--model",
+        a.to_str().unwrap(),
+        "--seeds",
+        "2",
+        "--episodes",
+        "3",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        (v["seeds"].as_u64(), v["episodes"].as_u64()),
+        (Some(2), Some(3))
+    );
+    for s in [
+        "learned",
+        "retry",
+        "recover-to-prev",
+        "recover-to-start",
+        "no-recovery",
+        "open-loop",
+    ] {
+        let r = &v["strategies"][s];
+        for k in ["success_rate", "success_sd", "cost_m", "cost_sd"] {
+            let x = r[k].as_f64().unwrap_or(f64::NAN);
+            assert!(x.is_finite() && x >= 0.0, "{s}.{k} = {x}");
+        }
+        assert!(r["success_rate"].as_f64().unwrap() <= 1.0);
+    }
+
+    // The report writes the table and both plots.
+    let eval = dir.join("eval.json");
+    std::fs::write(&eval, &o.stdout).unwrap();
+    let out = dir.join("report");
+    let o = reskill(&[
+        "report",
+        "--models",
+        a.to_str().unwrap(),
+        "--evaluation",
+        eval.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(
+        md.contains("| learned |") && md.contains("| open-loop |"),
+        "{md}"
+    );
+    for svg in ["vof.svg", "allocation.svg"] {
+        let text = std::fs::read_to_string(out.join(svg)).unwrap();
+        assert!(
+            text.starts_with("<svg") && text.contains("polyline") || text.contains("<rect x"),
+            "{svg}"
+        );
+    }
+}
+
+fn assert_input_error(o: &Output, needles: &[&str]) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "exit status; stderr: {err}");
+    for n in needles {
+        assert!(err.contains(n), "stderr lacks `{n}`: {err}");
+    }
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn bad_model_files_are_rejected_with_the_reason() {
+    let dir = temp_dir("bad-model");
+    let cfg = TrainConfig::load(&tiny()).unwrap();
+    let task = task(&cfg);
+    let state = train::prepare(&task, &cfg).unwrap();
+    let good = dir.join("good.json");
+    Model::new(state, true).save(&good).unwrap();
+    let text = std::fs::read_to_string(&good).unwrap();
+    assert!(Model::load(&good).is_ok());
+
+    let truncated = dir.join("truncated.json");
+    std::fs::write(&truncated, &text[..text.len() / 2]).unwrap();
+    assert!(matches!(
+        Model::load(&truncated),
+        Err(ModelError::Corrupt { .. })
+    ));
+    assert_input_error(
+        &reskill(&["evaluate", "--model", truncated.to_str().unwrap()]),
+        &["truncated.json", "not a reskill model"],
+    );
+
+    let version = dir.join("version.json");
+    std::fs::write(&version, text.replacen("\"version\":1", "\"version\":7", 1)).unwrap();
+    assert!(matches!(
+        Model::load(&version),
+        Err(ModelError::Version { found: 7, .. })
+    ));
+    assert_input_error(
+        &reskill(&["evaluate", "--model", version.to_str().unwrap()]),
+        &["version 7", "reads version 1"],
+    );
+
+    let other = dir.join("other.json");
+    std::fs::write(&other, "{\"hello\": 1}").unwrap();
+    assert_input_error(
+        &reskill(&["evaluate", "--model", other.to_str().unwrap()]),
+        &["other.json", "format"],
+    );
+
+    // A NaN where a probability belongs (JSON has no NaN: it reads as null).
+    let nan = dir.join("nan.json");
+    std::fs::write(
+        &nan,
+        text.replacen("\"nominal_success\":[", "\"nominal_success\":[null,", 1),
+    )
+    .unwrap();
+    assert!(Model::load(&nan).is_err());
+    assert_input_error(
+        &reskill(&["evaluate", "--model", nan.to_str().unwrap()]),
+        &["nan.json"],
+    );
+}
+
+#[test]
+fn bad_training_configs_name_the_field_and_leave_the_model_alone() {
+    let dir = temp_dir("bad-train");
+    let text = std::fs::read_to_string(tiny()).unwrap();
+    let variant = |name: &str, from: &str, to: &str| {
+        assert!(text.contains(from), "`{from}`");
+        let p = dir.join(name);
+        std::fs::write(&p, text.replacen(from, to, 1)).unwrap();
+        p
+    };
+    let out = dir.join("model.json");
+    std::fs::write(&out, "previous model").unwrap();
+    let o = out.to_str().unwrap();
+    let zero = variant("zero.yaml", "  rollouts: 6", "  rollouts: 0");
+    assert_input_error(
+        &reskill(&["train", "--config", zero.to_str().unwrap(), "--out", o]),
+        &["zero.yaml", "reps.rollouts", "0"],
+    );
+    let nan = variant("nan.yaml", "  epsilon: 0.5", "  epsilon: .nan");
+    assert_input_error(
+        &reskill(&["train", "--config", nan.to_str().unwrap(), "--out", o]),
+        &["reps.epsilon", "NaN"],
+    );
+    assert_input_error(
+        &reskill(&[
+            "train",
+            "--config",
+            tiny().to_str().unwrap(),
+            "--out",
+            o,
+            "--budget",
+            "0",
+        ]),
+        &["allocation.budget", "0"],
+    );
+    assert_input_error(
+        &reskill(&[
+            "train",
+            "--config",
+            tiny().to_str().unwrap(),
+            "--out",
+            o,
+            "--allocator",
+            "greedy",
+        ]),
+        &["greedy"],
+    );
+    // A run that fails after starting (too few episodes to find failures) leaves the old file.
+    let few = variant("few.yaml", "  episodes: 80", "  episodes: 1");
+    let r = reskill(&["train", "--config", few.to_str().unwrap(), "--out", o]);
+    assert!(!r.status.success());
+    assert!(
+        String::from_utf8_lossy(&r.stderr).contains("failures"),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "previous model");
+}
