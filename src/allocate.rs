@@ -470,6 +470,24 @@ mod tests {
     }
 
     #[test]
+    fn flat_bounds_go_to_the_least_trained_recovery() {
+        // No recovery is improving, so every J^U equals the VoF: the one trained least goes next,
+        // not the first in row-major order again and again.
+        let g = graph([[Some(0.0), Some(0.0)], [Some(0.0), Some(0.0)]], [1.0, 1.0]);
+        let (mut s, g) = trained(
+            &[
+                ((0, 0), &[0.0, 0.0, 0.0, 0.0]),
+                ((0, 1), &[0.0, 0.0, 0.0]),
+                ((1, 0), &[0.0, 0.0, 0.0]),
+                ((1, 1), &[0.0, 0.0, 0.0]),
+            ],
+            g,
+        );
+        let picks = run(&META, &g, &mut s, 4, |_| 0.0);
+        assert_eq!(picks, vec![(0, 1), (1, 0), (1, 1), (0, 0)]);
+    }
+
+    #[test]
     fn student_t_upper_matches_tables() {
         // [0, 0.1, 0.2]: mean 0.1, s 0.1, n 3, t_{0.95,2} = 2.919986.
         let u = student_t_upper(&[0.0, 0.1, 0.2], 0.95).unwrap();

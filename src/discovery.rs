@@ -86,9 +86,9 @@ fn run_episode(
         let skill = if open_loop {
             step
         } else {
-            match chain.highest_holding(&belief.state) {
-                Some(j) if j < k => j,
-                _ => break,
+            match chain.applicable_skill(&belief.state) {
+                Some(j) => j,
+                None => break,
             }
         };
         task.run_nominal(&mut sim, skill, &belief);

@@ -93,9 +93,7 @@ pub fn run_episode(
     }
     while strategy != Strategy::OpenLoop && skills < max_skills && !task.door_open(&sim) {
         let belief = task.perceive(&sim, &est, &mut rng);
-        match chain.highest_holding(&belief.state) {
-            // The goal seems reached but the door is not open: nothing left to try.
-            Some(j) if j == k => break,
+        match chain.applicable_skill(&belief.state) {
             Some(j) => {
                 task.run_nominal(&mut sim, j, &belief);
                 last = j;

@@ -27,7 +27,7 @@ pub const NAMES: [&str; DIM] = [
 pub const RESOLUTION: [f64; DIM] = [0.005, 0.005, 0.005, 0.002, 0.02, 0.02, 0.02];
 
 /// The door frame's rotation at the state's door yaw (x along the door, y up, z into it).
-fn door_rotation(yaw: f64) -> UnitQuaternion<f64> {
+pub fn door_rotation(yaw: f64) -> UnitQuaternion<f64> {
     let facing = UnitQuaternion::from_basis_unchecked(&[Vector3::y(), Vector3::z(), Vector3::x()]);
     UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * facing
 }

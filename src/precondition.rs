@@ -14,8 +14,10 @@ use rand::seq::SliceRandom;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// Regularisation of the densities in standardised feature space.
-const REGULARIZATION: f64 = 1e-3;
+/// Regularisation of the densities in standardised feature space: at least half a resolution of
+/// spread in every direction, so that a feature no positive sample varied in does not reject
+/// states that differ from them by less than the simulation and perception resolve.
+const REGULARIZATION: f64 = 0.25;
 
 /// A learned precondition.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -289,15 +291,16 @@ pub fn chain<R: Rng + ?Sized>(
 }
 
 impl Chain {
-    /// The highest precondition that holds in `s` (the goal is index k), if any.
-    pub fn highest_holding(&self, s: &WorldState) -> Option<usize> {
-        (0..self.preconditions.len())
-            .rev()
-            .find(|&i| self.preconditions[i].holds(s))
+    /// The nominal skill to run in `s`: the one whose precondition holds closest to the goal.
+    /// Whether the goal itself is reached the robot measures (the door's opening), so the
+    /// learned goal precondition shapes rewards but does not stop episodes.
+    pub fn applicable_skill(&self, s: &WorldState) -> Option<usize> {
+        let k = self.preconditions.len() - 1;
+        (0..k).rev().find(|&i| self.preconditions[i].holds(s))
     }
 
-    /// Whether `s` is a failure: no precondition holds.
+    /// Whether `s`, with the door not open, is a failure: no skill's precondition holds.
     pub fn is_failure(&self, s: &WorldState) -> bool {
-        self.highest_holding(s).is_none()
+        self.applicable_skill(s).is_none()
     }
 }

@@ -6,7 +6,7 @@ use crate::features::{Standardizer, features};
 use crate::kinematics;
 use crate::skills::RECOVERY_DIM;
 use crate::world::WorldState;
-use nalgebra::{DVector, Vector3};
+use nalgebra::{DVector, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// One REPS query's result: a start state and the parameters that recover from it.
@@ -75,26 +75,50 @@ impl RecoveryPolicy {
     }
 }
 
-/// Where REPS starts when a recovery has no data yet: open the gripper and back off; for a target
-/// that needs the handle in hand, come back in front of the (believed) handle and close on it.
-pub fn initial_theta(s: &WorldState, target_grasps: bool) -> [f64; RECOVERY_DIM] {
-    let tcp = kinematics::tcp_pose(&s.joints());
-    let handle =
-        tcp.inverse_transform_vector(&(Vector3::from(s.handle()) - Vector3::from(s.tcp())));
-    let mut theta = [0.0; RECOVERY_DIM];
-    let mut set = |k: usize, p: Vector3<f64>, closed: f64| {
-        theta[6 * k..6 * k + 3].copy_from_slice(p.as_slice());
-        theta[18 + k] = closed;
+/// Where REPS starts when a recovery has no data yet, by target: back to the start (0, gripper
+/// open, level, 20 cm in front of the handle), a fresh level grasp (1), holding still (2: the
+/// handle is already in hand and turned), or pulling back along the door normal (3, the goal).
+/// Poses are built in the door frame from the (believed) state and expressed relative to the
+/// TCP pose the recovery starts from, as the 21 parameters are.
+pub fn initial_theta(s: &WorldState, target: usize) -> [f64; RECOVERY_DIM] {
+    let start = kinematics::tcp_pose(&s.joints());
+    let door = crate::features::door_rotation(s.0[crate::world::DOOR_YAW]);
+    let handle = Vector3::from(s.handle());
+    let level = start.rotation.inverse() * door;
+    let keep = UnitQuaternion::identity();
+    // A waypoint at `offset` (door frame) from the handle, or from the start TCP when `from_tcp`.
+    let at = |offset: Vector3<f64>, from_tcp: bool| {
+        let origin = if from_tcp {
+            Vector3::from(s.tcp())
+        } else {
+            handle
+        };
+        start.inverse_transform_vector(&(origin + door * offset - Vector3::from(s.tcp())))
     };
-    let back = Vector3::new(0.0, 0.0, -0.08);
-    if target_grasps {
-        set(0, back, 0.0);
-        set(1, handle + back, 0.0);
-        set(2, handle + Vector3::new(0.0, 0.0, 0.01), 1.0);
-    } else {
-        set(0, back, 0.0);
-        set(1, 2.0 * back, 0.0);
-        set(2, 3.0 * back, 0.0);
+    let back = start.inverse_transform_vector(&(start.rotation * Vector3::new(0.0, 0.0, -0.08)));
+    let plan: [(Vector3<f64>, UnitQuaternion<f64>, f64); 3] = match target {
+        0 => [
+            (back, keep, 0.0),
+            (at(Vector3::new(0.0, 0.0, -0.12), false), level, 0.0),
+            (at(Vector3::new(0.0, 0.0, -0.2), false), level, 0.0),
+        ],
+        1 => [
+            (back, keep, 0.0),
+            (at(Vector3::new(0.0, 0.0, -0.06), false), level, 0.0),
+            (at(Vector3::new(0.0, 0.0, 0.01), false), level, 1.0),
+        ],
+        2 => [(Vector3::zeros(), keep, 1.0); 3],
+        _ => [
+            (at(Vector3::new(0.0, 0.0, -0.05), true), keep, 1.0),
+            (at(Vector3::new(0.0, 0.0, -0.10), true), keep, 1.0),
+            (at(Vector3::new(0.0, 0.0, -0.15), true), keep, 1.0),
+        ],
+    };
+    let mut theta = [0.0; RECOVERY_DIM];
+    for (k, (p, r, closed)) in plan.iter().enumerate() {
+        theta[6 * k..6 * k + 3].copy_from_slice(p.as_slice());
+        theta[6 * k + 3..6 * k + 6].copy_from_slice(r.scaled_axis().as_slice());
+        theta[18 + k] = *closed;
     }
     theta
 }

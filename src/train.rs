@@ -473,7 +473,7 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
                 &state.failure_modes.standardizer,
                 cfg.recovery.neighbours,
             )
-            .unwrap_or_else(|| recovery::initial_theta(&s, r.1 >= 1));
+            .unwrap_or_else(|| recovery::initial_theta(&s, r.1));
         let std = recovery::initial_std();
         let cov = DMatrix::from_diagonal(&DVector::from_iterator(
             std.len(),
