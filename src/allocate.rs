@@ -357,9 +357,16 @@ impl Allocator {
                     let ucl = student_t_upper(&diffs, alpha)?;
                     let q_upper = (q + ucl.max(0.0)).clamp(0.0, 1.0);
                     let (m, j) = r.recovery;
-                    let score = graph
+                    // An optimistic q can close a loop that never reaches the goal: such a bound
+                    // promises nothing.
+                    let score = match graph
                         .with_recovery_success(m, j, q_upper)?
-                        .value_of_failures()?;
+                        .value_of_failures()
+                    {
+                        Ok(v) => v,
+                        Err(GraphError::NotConverged { .. }) => f64::NEG_INFINITY,
+                        Err(e) => return Err(e.into()),
+                    };
                     let choice = Choice {
                         recovery: r.recovery,
                         q,

@@ -42,6 +42,17 @@ impl FailureModes {
             ..EmOptions::default()
         };
         let (gmm, bic) = Gmm::fit_bic(&z, cfg.max_components, &opts, rng)?;
+        // A component no failure falls into is no failure mode: nothing to recover from.
+        let mut members = vec![0usize; gmm.len()];
+        for x in &z {
+            members[gmm.classify(x)] += 1;
+        }
+        let keep: Vec<usize> = (0..gmm.len()).filter(|&c| members[c] > 0).collect();
+        let total: f64 = keep.iter().map(|&c| gmm.weights()[c]).sum();
+        let gmm = Gmm::new(
+            keep.iter().map(|&c| gmm.weights()[c] / total).collect(),
+            keep.iter().map(|&c| gmm.components()[c].clone()).collect(),
+        )?;
         Ok(FailureModes {
             standardizer,
             gmm,

@@ -150,7 +150,8 @@ pub fn discover(
     Ok(d)
 }
 
-/// Rebuilds the simulator at a discovered failure by replaying its episode.
+/// Rebuilds the simulator at a discovered failure by replaying its episode; the replay must
+/// reach the recorded state exactly (it does not if the scene or skills changed since).
 pub fn replay(
     task: &Task,
     chain: &Chain,
@@ -158,6 +159,24 @@ pub fn replay(
     sigma: f64,
     seed: u64,
     failure: &FailureSample,
-) -> Result<Sim, SimError> {
-    run_episode(task, chain, cfg, sigma, seed, failure.episode).map(|(sim, _)| sim)
+) -> Result<Sim, ReplayError> {
+    let (sim, _) = run_episode(task, chain, cfg, sigma, seed, failure.episode)?;
+    if sim.world_state() != failure.state {
+        return Err(ReplayError::Diverged {
+            episode: failure.episode,
+        });
+    }
+    Ok(sim)
+}
+
+/// A failure that could not be rebuilt.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error(
+        "replaying discovery episode {episode} did not reach its recorded failure: the scene or \
+         the skills differ from those the model was trained with"
+    )]
+    Diverged { episode: u64 },
 }

@@ -9,6 +9,7 @@
 
 use crate::episode::episode_rng;
 use crate::estimator::SimulatedEstimator;
+use crate::graph::{GraphError, Values};
 use crate::sim::SimError;
 use crate::task::Task;
 use crate::train::TrainingState;
@@ -66,10 +67,21 @@ pub struct Outcome {
     pub skills: usize,
 }
 
-/// Runs one episode of `strategy`.
+/// Errors of evaluation.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error("simulator: {0}")]
+    Sim(#[from] SimError),
+    #[error("the model's skill graph: {0}")]
+    Graph(#[from] GraphError),
+}
+
+/// Runs one episode of `strategy`; `values` are the model's skill-graph values.
+#[allow(clippy::too_many_arguments)]
 pub fn run_episode(
     task: &Task,
     model: &TrainingState,
+    values: &Values,
     strategy: Strategy,
     sigma: f64,
     max_skills: usize,
@@ -81,7 +93,6 @@ pub fn run_episode(
     let mut est = SimulatedEstimator::new(sigma);
     let k = task.skills.nominal.len();
     let chain = &model.chain;
-    let values = model.graph.value_iteration().ok();
     let mut skills = 0;
     let mut last = 0;
     if strategy == Strategy::OpenLoop {
@@ -106,7 +117,7 @@ pub fn run_episode(
                     let target = match strategy {
                         Strategy::RecoverToPrev => Some(last),
                         Strategy::RecoverToStart => Some(0),
-                        _ => values.as_ref().and_then(|v| v.best_recovery[m]),
+                        _ => values.best_recovery[m],
                     };
                     let Some(j) = target else {
                         break;
@@ -169,7 +180,8 @@ pub fn evaluate(
     seeds: usize,
     episodes: usize,
     on_episode: &(dyn Fn() + Sync),
-) -> Result<Evaluation, SimError> {
+) -> Result<Evaluation, EvalError> {
+    let values = model.graph.value_iteration()?;
     let sigma = model.config.sigma;
     let max_skills = model.config.evaluation.max_skills;
     let mut table = BTreeMap::new();
@@ -180,7 +192,7 @@ pub fn evaluate(
             let outcomes: Vec<Outcome> = (0..episodes as u64)
                 .into_par_iter()
                 .map(|i| {
-                    let o = run_episode(task, model, strategy, sigma, max_skills, seed, i);
+                    let o = run_episode(task, model, &values, strategy, sigma, max_skills, seed, i);
                     on_episode();
                     o
                 })

@@ -279,10 +279,22 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     summary["vof"],
                     state.log.len()
                 );
-                for l in &state.log {
+                // Wall times are known for the queries this process ran (all but resumed ones).
+                let first_timed = state.log.len() - timing.len();
+                for (n, l) in state.log.iter().enumerate() {
+                    let wall = n
+                        .checked_sub(first_timed)
+                        .map_or(String::new(), |t| format!(", {:.1} s", timing[t]));
                     println!(
-                        "  query {:3}: recovery ({}, {}) q {:.2} -> {:.2} (upper {:.2}) VoF {:.3}",
-                        l.query, l.failure_mode, l.target, l.q_before, l.q, l.q_upper, l.vof
+                        "  query {:3} (budget used {}): recovery ({}, {}) q {:.2} -> {:.2} (upper {:.2}) VoF {:.3}{wall}",
+                        l.query,
+                        l.query + 1,
+                        l.failure_mode,
+                        l.target,
+                        l.q_before,
+                        l.q,
+                        l.q_upper,
+                        l.vof
                     );
                 }
             }
@@ -295,7 +307,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             json,
             task: task_args,
         } => {
-            let model = Model::load(&model).map_err(InputError::from)?;
+            let model = Model::load_complete(&model).map_err(InputError::from)?;
             let state = model.state;
             let seeds = seeds.unwrap_or(state.config.evaluation.seeds);
             let episodes = episodes.unwrap_or(state.config.evaluation.episodes);
@@ -331,7 +343,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         } => {
             let mut runs = Vec::new();
             for m in &models {
-                let model = Model::load(m).map_err(InputError::from)?;
+                let model = Model::load_complete(m).map_err(InputError::from)?;
                 runs.push(reskill::report::Run::of(&model.state));
             }
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;

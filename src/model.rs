@@ -76,7 +76,19 @@ impl Model {
         std::fs::rename(&tmp, file).map_err(err)
     }
 
-    /// Reads and checks a model file.
+    /// Reads a model file of a finished training run.
+    pub fn load_complete(file: &Path) -> Result<Self, ModelError> {
+        let model = Self::load(file)?;
+        if !model.complete {
+            return Err(ModelError::Inconsistent {
+                file: file.to_path_buf(),
+                message: "a checkpoint of an unfinished training run (finish it with `reskill train --resume`)".into(),
+            });
+        }
+        Ok(model)
+    }
+
+    /// Reads and checks a model file (or a checkpoint).
     pub fn load(file: &Path) -> Result<Self, ModelError> {
         let text = std::fs::read(file).map_err(|source| ModelError::Read {
             file: file.to_path_buf(),
@@ -115,6 +127,16 @@ impl Model {
             message,
         };
         let s = &self.state;
+        s.config
+            .validate(file)
+            .map_err(|e| bad(format!("training configuration: {e}")))?;
+        if s.chain.preconditions.len() != crate::skills::NOMINAL.len() + 1 {
+            return Err(bad(format!(
+                "{} preconditions; the task has {} skills and the goal",
+                s.chain.preconditions.len(),
+                crate::skills::NOMINAL.len()
+            )));
+        }
         s.graph
             .validate()
             .map_err(|e| bad(format!("skill graph: {e}")))?;
@@ -141,12 +163,14 @@ impl Model {
         }
         let dim = crate::features::DIM;
         if !s.failure_modes.standardizer.is_valid(dim)
-            || s.chain
-                .preconditions
-                .iter()
-                .any(|p| !p.standardizer.is_valid(dim))
+            || s.failure_modes.gmm.dim() != dim
+            || s.chain.preconditions.iter().any(|p| {
+                !p.standardizer.is_valid(dim) || p.positive.dim() != dim || p.negative.dim() != dim
+            })
         {
-            return Err(bad("a feature standardiser is malformed".into()));
+            return Err(bad(format!(
+                "a density or standardiser is not over the {dim} features"
+            )));
         }
         for (i, r) in s.recoveries.iter().enumerate() {
             if (r.failure_mode, r.target) != (i / targets, i % targets)

@@ -210,7 +210,8 @@ pub struct UpdateLog {
 #[derive(Clone, Debug)]
 pub struct RepsOutcome {
     pub policy: Gaussian,
-    /// Highest-return sample seen (the first one on ties).
+    /// The best sample seen: a successful one if any succeeded, the highest return among those
+    /// (the first one on ties). A return is a shaped proxy; success is what a recovery is for.
     pub best: DVector<f64>,
     pub best_return: f64,
     pub best_success: bool,
@@ -253,7 +254,8 @@ where
         check_returns(&returns, first)?;
 
         for (theta, result) in thetas.iter().zip(&results) {
-            if best.as_ref().is_none_or(|(_, b)| result.ret > b.ret) {
+            let better = |b: &Rollout| (result.success, result.ret) > (b.success, b.ret);
+            if best.as_ref().is_none_or(|(_, b)| better(b)) {
                 best = Some((theta.clone(), *result));
             }
         }
@@ -515,6 +517,13 @@ mod tests {
         assert_eq!(out.rollouts_run, 15);
         assert_eq!(out.best_return, 14.0);
         assert_eq!(out.history.len(), 3);
+        // A successful sample is preferred to a higher-return failure.
+        let out = optimize(&initial, &opts, &mut rng, |k, _| Rollout {
+            ret: k as f64,
+            success: k == 2,
+        })
+        .expect("optimize");
+        assert_eq!((out.best_return, out.best_success), (2.0, true));
 
         let err = optimize(&initial, &opts, &mut rng, |k, _| Rollout {
             ret: if k == 7 { f64::NAN } else { 0.0 },

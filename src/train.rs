@@ -196,7 +196,7 @@ impl TrainConfig {
         count("reps.rollouts", r.rollouts, 2, 100_000)?;
         count("reps.updates", r.updates, 1, 1000)?;
         c.positive("reps.success_stop", r.success_stop, 1.0)?;
-        c.range("reps.regularization", r.regularization, 0.0, 1.0)?;
+        c.positive("reps.regularization", r.regularization, 1.0)?;
         let a = &self.allocation;
         count("allocation.budget", a.budget, 1, 100_000)?;
         count("allocation.window", a.window, 1, 100)?;
@@ -204,6 +204,8 @@ impl TrainConfig {
             return Err(c.fail("allocation.alpha", a.alpha, "must be within (0, 1)"));
         }
         c.range("allocation.ucb_c", a.ucb_c, 0.0, 100.0)?;
+        count("allocation.warmup_rounds", a.warmup_rounds, 1, 1000)?;
+        count("allocation.ucb_initial_pulls", a.ucb_initial_pulls, 1, 1000)?;
         c.range("allocation.retire_at", a.retire_at, 0.0, 1.0)?;
         c.range("graph.step_cost", self.graph.step_cost, 0.0, 1e6)?;
         c.range("graph.fail_cost", self.graph.fail_cost, 0.0, 1e6)?;
@@ -224,6 +226,8 @@ impl TrainConfig {
 pub enum TrainError {
     #[error("simulator: {0}")]
     Sim(#[from] SimError),
+    #[error(transparent)]
+    Replay(#[from] discovery::ReplayError),
     #[error("density: {0}")]
     Density(#[from] DensityError),
     #[error(transparent)]
@@ -375,6 +379,13 @@ fn rollout(
     let rho = &state.chain.preconditions[target];
     let goal = target + 1 == state.targets();
     let ret = 0.1 * rho.log_density(&end).max(-1000.0) + 10.0 * rho.probability(&end);
+    if !ret.is_finite() {
+        // A state the densities cannot score (a simulation blow-up) is a failed rollout.
+        return Rollout {
+            ret: -100.0,
+            success: false,
+        };
+    }
     let success = if goal {
         task.door_open(&sim)
     } else {
@@ -534,6 +545,13 @@ pub fn train(
     on_round: &mut dyn FnMut(&RoundLog, f64),
 ) -> Result<TrainingState, TrainError> {
     let ckpt = checkpoint_path(out);
+    if resume && !ckpt.exists() && out.exists() {
+        // Nothing left to resume: the run finished.
+        let model = Model::load_complete(out)?;
+        if model.state.config == *cfg {
+            return Ok(model.state);
+        }
+    }
     let mut state = if resume && ckpt.exists() {
         let model = Model::load(&ckpt)?;
         if model.state.config != *cfg {

@@ -206,7 +206,7 @@ fn a_killed_run_resumes_to_the_same_model_file() {
     for svg in ["vof.svg", "allocation.svg"] {
         let text = std::fs::read_to_string(out.join(svg)).unwrap();
         assert!(
-            text.starts_with("<svg") && text.contains("polyline") || text.contains("<rect x"),
+            text.starts_with("<svg") && (text.contains("<polyline") || text.contains("<rect x=")),
             "{svg}"
         );
     }
