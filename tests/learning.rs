@@ -230,7 +230,50 @@ fn bad_model_files_are_rejected_with_the_reason() {
     let good = dir.join("good.json");
     Model::new(state, true).save(&good).unwrap();
     let text = std::fs::read_to_string(&good).unwrap();
-    assert!(Model::load(&good).is_ok());
+    let model = Model::load(&good).unwrap();
+    // Every discovered failure is rebuilt exactly by replaying its episode.
+    let s = &model.state;
+    for f in s.discovery.failures.iter().take(3) {
+        let sim = reskill::discovery::replay(
+            &task,
+            &s.chain,
+            &s.config.discovery,
+            s.config.sigma,
+            s.config.seed,
+            f,
+        )
+        .unwrap();
+        assert_eq!(sim.world_state(), f.state);
+    }
+
+    // Parts that parse but do not fit together.
+    let edit = |name: &str, change: &dyn Fn(&mut serde_json::Value)| {
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        change(&mut v);
+        let p = dir.join(name);
+        std::fs::write(&p, v.to_string()).unwrap();
+        p
+    };
+    let label = edit("label.json", &|v| v["state"]["labels"][0] = 99.into());
+    assert!(matches!(
+        Model::load(&label),
+        Err(ModelError::Inconsistent { .. })
+    ));
+    let dims = edit("dims.json", &|v| {
+        v["state"]["failure_modes"]["standardizer"]["mean"]
+            .as_array_mut()
+            .unwrap()
+            .pop();
+    });
+    assert_input_error(
+        &reskill(&["evaluate", "--model", dims.to_str().unwrap()]),
+        &["dims.json", "features"],
+    );
+    let unfinished = edit("unfinished.json", &|v| v["complete"] = false.into());
+    assert_input_error(
+        &reskill(&["evaluate", "--model", unfinished.to_str().unwrap()]),
+        &["unfinished training run"],
+    );
 
     let truncated = dir.join("truncated.json");
     std::fs::write(&truncated, &text[..text.len() / 2]).unwrap();
