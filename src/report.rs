@@ -216,7 +216,7 @@ pub fn allocation_plot(runs: &[Run]) -> String {
     let slot = (W - 2.0 * PAD) / keys.len().max(1) as f64;
     let bar = slot * 0.8 / groups as f64;
     let mut s = svg_frame(
-        "REPS queries per recovery (failure mode i, target j)",
+        "REPS queries per recovery (failure mode i, target j), summed over seeds",
         "recovery (i, j)",
         "queries",
     );

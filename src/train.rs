@@ -260,6 +260,8 @@ pub struct RoundLog {
     pub vof: f64,
     /// Highest REPS return of the query (None when the failure mode had no sample).
     pub best_return: Option<f64>,
+    /// Success rate of the query's last REPS update.
+    pub reps_success: Option<f64>,
     pub rollouts: usize,
 }
 
@@ -283,7 +285,19 @@ pub struct TrainingState {
 
 impl TrainingState {
     pub fn recovery(&self, r: RecoveryId) -> &RecoveryPolicy {
-        &self.recoveries[r.0 * self.targets() + r.1]
+        &self.recoveries[self.index(r)]
+    }
+
+    /// Where recovery `r` is in `recoveries` (row-major).
+    fn index(&self, r: RecoveryId) -> usize {
+        r.0 * self.targets() + r.1
+    }
+
+    /// The discovered failures of mode `m`.
+    pub fn members(&self, m: usize) -> Vec<usize> {
+        (0..self.labels.len())
+            .filter(|&i| self.labels[i] == m)
+            .collect()
     }
 
     /// Targets of a recovery: every precondition and the goal.
@@ -401,9 +415,7 @@ fn sample_failure<R: Rng + ?Sized>(
     m: usize,
     rng: &mut R,
 ) -> Result<Option<Sim>, TrainError> {
-    let members: Vec<usize> = (0..state.labels.len())
-        .filter(|&i| state.labels[i] == m)
-        .collect();
+    let members = state.members(m);
     if members.is_empty() {
         return Ok(None);
     }
@@ -419,7 +431,7 @@ fn sample_failure<R: Rng + ?Sized>(
     )?))
 }
 
-/// Validated success of pi_mj from `n` fresh failures of mode m.
+/// Validated success of pi_mj from `n` failures of mode m drawn at random (with replacement).
 fn validate_recovery<R: Rng + ?Sized>(
     task: &Task,
     state: &TrainingState,
@@ -428,9 +440,7 @@ fn validate_recovery<R: Rng + ?Sized>(
 ) -> Result<f64, TrainError> {
     let policy = state.recovery(r);
     let n = state.config.recovery.validation_rollouts;
-    let members: Vec<usize> = (0..state.labels.len())
-        .filter(|&i| state.labels[i] == r.0)
-        .collect();
+    let members = state.members(r.0);
     if members.is_empty() || policy.data.is_empty() {
         return Ok(0.0);
     }
@@ -474,6 +484,7 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
     let vof_before = state.graph.value_of_failures()?;
     let q_before = state.recovery(r).q;
     let mut best_return = None;
+    let mut reps_success = None;
     let mut rollouts = 0;
     if let Some(start) = sample_failure(task, state, r.0, &mut rng)? {
         let s = start.world_state();
@@ -497,8 +508,9 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
         })?;
         best_return = Some(outcome.best_return);
         rollouts = outcome.rollouts_run;
+        reps_success = outcome.history.last().map(|h| h.success_rate);
         if outcome.best_success {
-            let idx = r.0 * state.targets() + r.1;
+            let idx = state.index(r);
             state.recoveries[idx].data.push(RecoveryDatum {
                 state: s,
                 theta: outcome.best.as_slice().to_vec(),
@@ -507,7 +519,7 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
     }
     let q_new = validate_recovery(task, state, r, &mut rng)?;
     let q = q_new.max(q_before);
-    let idx = r.0 * state.targets() + r.1;
+    let idx = state.index(r);
     state.recoveries[idx].q = q;
     state.graph.recovery_success[r.0][r.1] = Some(q);
     let vof = state.graph.value_of_failures()?;
@@ -521,6 +533,7 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
         q_upper: choice.q_upper,
         vof,
         best_return,
+        reps_success,
         rollouts,
     };
     state.log.push(log.clone());
