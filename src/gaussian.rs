@@ -158,23 +158,7 @@ impl Gaussian {
     ) -> Result<Self, DensityError> {
         let d = check_points(data)?;
         check_regularization(reg)?;
-        if weights.len() != data.len() {
-            return Err(DensityError::BadWeights(format!(
-                "{} weights for {} points",
-                weights.len(),
-                data.len()
-            )));
-        }
-        if let Some((i, w)) = weights
-            .iter()
-            .enumerate()
-            .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
-        {
-            return Err(DensityError::BadWeights(format!(
-                "weight {i} is {w}; weights must be finite and non-negative"
-            )));
-        }
-        let total: f64 = weights.iter().sum();
+        let total = check_weights(weights, data.len(), "points")?;
         if !(total > 0.0 && total.is_finite()) {
             return Err(DensityError::BadWeights(format!(
                 "weights sum to {total}; need a finite positive sum"
@@ -244,6 +228,26 @@ impl Gaussian {
         let mahalanobis = other.mahalanobis_sq(&self.mean);
         0.5 * (trace + mahalanobis - self.dim() as f64 + other.log_det - self.log_det)
     }
+}
+
+/// One finite, non-negative weight per item (`items` names them in the message); their sum.
+pub(crate) fn check_weights(weights: &[f64], n: usize, items: &str) -> Result<f64, DensityError> {
+    if weights.len() != n {
+        return Err(DensityError::BadWeights(format!(
+            "{} weights for {n} {items}",
+            weights.len()
+        )));
+    }
+    if let Some((i, w)) = weights
+        .iter()
+        .enumerate()
+        .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
+    {
+        return Err(DensityError::BadWeights(format!(
+            "weight {i} is {w}; weights must be finite and non-negative"
+        )));
+    }
+    Ok(weights.iter().sum())
 }
 
 /// Stable ln(sum exp(x_i)); -inf for an empty slice or all -inf, NaN if any entry is NaN.

@@ -4,8 +4,8 @@
 //! so a fit depends only on that rng and not on the rayon thread count.
 
 use crate::gaussian::{
-    DensityError, Gaussian, check_points, check_regularization, log_sum_exp, points_matrix,
-    weighted_ml,
+    DensityError, Gaussian, check_points, check_regularization, check_weights, log_sum_exp,
+    points_matrix, weighted_ml,
 };
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
@@ -102,23 +102,7 @@ impl Gmm {
     /// summing to 1 (within 1e-6), all components of one dimension.
     pub fn new(weights: Vec<f64>, components: Vec<Gaussian>) -> Result<Self, DensityError> {
         let d = components.first().ok_or(DensityError::NoComponents)?.dim();
-        if weights.len() != components.len() {
-            return Err(DensityError::BadWeights(format!(
-                "{} weights for {} components",
-                weights.len(),
-                components.len()
-            )));
-        }
-        if let Some((i, w)) = weights
-            .iter()
-            .enumerate()
-            .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
-        {
-            return Err(DensityError::BadWeights(format!(
-                "weight {i} is {w}; weights must be finite and non-negative"
-            )));
-        }
-        let total: f64 = weights.iter().sum();
+        let total = check_weights(&weights, components.len(), "components")?;
         if (total - 1.0).abs() > WEIGHT_SUM_TOLERANCE {
             return Err(DensityError::BadWeights(format!(
                 "weights sum to {total}, not 1"
