@@ -376,3 +376,21 @@ fn bad_training_configs_name_the_field_and_leave_the_model_alone() {
     );
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "previous model");
 }
+
+#[test]
+fn training_is_the_same_whatever_the_thread_count() {
+    let cfg = TrainConfig::load(&tiny()).unwrap();
+    let task = task(&cfg);
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let mut state = train::prepare(&task, &cfg).unwrap();
+                train::run_query(&task, &mut state).unwrap();
+                serde_json::to_string(&state).unwrap()
+            })
+    };
+    assert_eq!(run(1), run(2));
+}
