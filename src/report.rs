@@ -2,6 +2,7 @@
 //! failures against REPS queries per allocator (mean and min-max band over seeds) and of how
 //! each allocator spent its queries across recoveries (i, j).
 
+use crate::eval::Strategy;
 use crate::train::TrainingState;
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -41,14 +42,7 @@ impl Run {
 pub fn results_table(eval: &serde_json::Value) -> String {
     let mut s = String::from("| strategy | success % | cost (m) |\n|---|---|---|\n");
     if let Some(strategies) = eval["strategies"].as_object() {
-        for name in [
-            "learned",
-            "retry",
-            "recover-to-prev",
-            "recover-to-start",
-            "no-recovery",
-            "open-loop",
-        ] {
+        for name in Strategy::ALL.map(Strategy::name) {
             let Some(r) = strategies.get(name) else {
                 continue;
             };
