@@ -76,30 +76,36 @@ fn a_killed_run_resumes_to_the_same_model_file() {
     let dir = temp_dir("resume-cli");
     let (a, b) = (dir.join("a.json"), dir.join("b.json"));
     let cfg = tiny();
-    let cfg = cfg.to_str().unwrap();
-    let o = reskill(&[
-        "train",
-        "--config",
-        cfg,
-        "--out",
-        a.to_str().unwrap(),
-        "--budget",
-        "4",
-        "--json",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-
-    let mut child = Command::new(env!("CARGO_BIN_EXE_reskill"))
-        .args([
+    let run = |args: &[String]| {
+        Command::new(env!("CARGO_BIN_EXE_reskill"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    // The same four-query training run, into `out`, optionally resumed.
+    let train_args = |out: &Path, resume: bool| -> Vec<String> {
+        let mut args = [
             "train",
             "--config",
-            cfg,
-            "--out",
-            b.to_str().unwrap(),
+            cfg.to_str().unwrap(),
             "--budget",
             "4",
             "--json",
-        ])
+            "--out",
+        ]
+        .map(String::from)
+        .to_vec();
+        args.push(out.to_str().unwrap().to_string());
+        if resume {
+            args.push("--resume".into());
+        }
+        args
+    };
+    let o = run(&train_args(&a, false));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    let mut child = Command::new(env!("CARGO_BIN_EXE_reskill"))
+        .args(train_args(&b, false))
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -129,17 +135,7 @@ fn a_killed_run_resumes_to_the_same_model_file() {
     let kept = Model::load(&ckpt).unwrap().state.log.len();
     assert!((1..4).contains(&kept), "the checkpoint kept {kept} queries");
 
-    let o = reskill(&[
-        "train",
-        "--config",
-        cfg,
-        "--out",
-        b.to_str().unwrap(),
-        "--budget",
-        "4",
-        "--resume",
-        "--json",
-    ]);
+    let o = run(&train_args(&b, true));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(
         std::fs::read(&a).unwrap(),
