@@ -46,7 +46,7 @@ allocation:
 
 graph:
   step_cost: 1.0
-  fail_cost: 10.0
+  fail_cost: 100.0         # authors: 10; 100 puts success first: a failure is worth 100 skills
 
 evaluation:
   seeds: 2

@@ -3,13 +3,15 @@
 //! All strategies but open-loop run the nominal skill of the highest precondition that holds in
 //! the believed state; they differ in what they do when none holds: stop, retry the failed
 //! skill, or run a learned recovery whose target is fixed (the failed skill's precondition, the
-//! start) or chosen by the skill graph's value iteration (learned).
+//! start) or chosen by the skill graph's value iteration (learned). The learned strategy
+//! re-plans: a recovery it has seen fail in an episode leaves that episode's graph, so the next
+//! failure of the same mode gets the next best recovery instead of the one that just failed.
 //! Every strategy meets the same door placements and noise draws (episode `i` of seed `s` uses
 //! the same random stream whatever the strategy), so their differences are the strategies'.
 
 use crate::episode::episode_rng;
 use crate::estimator::SimulatedEstimator;
-use crate::graph::{GraphError, Values};
+use crate::graph::{GraphError, SkillGraph, Values};
 use crate::sim::SimError;
 use crate::task::Task;
 use crate::train::TrainingState;
@@ -87,7 +89,7 @@ pub fn run_episode(
     max_skills: usize,
     seed: u64,
     index: u64,
-) -> Result<Outcome, SimError> {
+) -> Result<Outcome, EvalError> {
     let mut rng = episode_rng(seed ^ EVAL_STREAM, index);
     let mut sim = task.new_sim(&mut rng)?;
     let mut est = SimulatedEstimator::new(sigma);
@@ -95,6 +97,9 @@ pub fn run_episode(
     let chain = &model.chain;
     let mut skills = 0;
     let mut last = 0;
+    // The learned strategy's graph for this episode, once a recovery has failed in it.
+    let mut replanned: Option<(SkillGraph, Values)> = None;
+    let mut recovering: Option<(usize, usize)> = None;
     if strategy == Strategy::OpenLoop {
         let belief = task.perceive(&sim, &est, &mut rng);
         for i in 0..k {
@@ -104,7 +109,14 @@ pub fn run_episode(
     }
     while strategy != Strategy::OpenLoop && skills < max_skills && !task.door_open(&sim) {
         let belief = task.perceive(&sim, &est, &mut rng);
-        match chain.applicable_skill(&belief.state) {
+        let applicable = chain.applicable_skill(&belief.state);
+        if let (Some((m, j)), None) = (recovering.take(), applicable) {
+            let mut graph = replanned.map_or_else(|| model.graph.clone(), |(g, _)| g);
+            graph.remove_recovery(m, j);
+            let v = graph.value_iteration()?;
+            replanned = Some((graph, v));
+        }
+        match applicable {
             Some(j) => {
                 task.run_nominal(&mut sim, j, &belief);
                 last = j;
@@ -117,7 +129,7 @@ pub fn run_episode(
                     let target = match strategy {
                         Strategy::RecoverToPrev => Some(last),
                         Strategy::RecoverToStart => Some(0),
-                        _ => values.best_recovery[m],
+                        _ => replanned.as_ref().map_or(values, |(_, v)| v).best_recovery[m],
                     };
                     let Some(j) = target else {
                         break;
@@ -130,6 +142,9 @@ pub fn run_episode(
                         break;
                     };
                     task.run_recovery(&mut sim, &theta);
+                    if strategy == Strategy::Learned {
+                        recovering = Some((m, j));
+                    }
                 }
             },
         }

@@ -282,6 +282,18 @@ impl SkillGraph {
             _ => Err(GraphError::NoSuchRecovery { m, j }),
         }
     }
+
+    /// Takes recovery (m, j) out of the graph (what the executor does once it has seen that
+    /// recovery fail in an episode); a recovery that is not there leaves the graph as it is.
+    pub fn remove_recovery(&mut self, m: usize, j: usize) {
+        if let Some(slot) = self
+            .recovery_success
+            .get_mut(m)
+            .and_then(|row| row.get_mut(j))
+        {
+            *slot = None;
+        }
+    }
 }
 
 #[cfg(test)]
@@ -316,6 +328,22 @@ mod tests {
         assert!((v.precondition[0] + 5.4).abs() < EPS);
         assert_eq!(v.precondition[2], 0.0);
         assert_eq!(v.best_recovery, vec![Some(2)]);
+    }
+
+    #[test]
+    fn a_removed_recovery_hands_the_failure_mode_to_the_next_best() {
+        // From the hand-solved chain above: the recovery to the goal (q 0.5) is best at -6; once
+        // it is removed only f0 -> rho1 (q 0.6) is left:
+        //   f = -1 + 0.6 b - 0.4 * 10,  b = -1 + 0.5 f  =>  f = -5.6 + 0.3 f = -8.
+        let mut g = chain(vec![None, Some(0.6), Some(0.5)]);
+        assert_eq!(g.value_iteration().unwrap().best_recovery, vec![Some(2)]);
+        g.remove_recovery(0, 2);
+        let v = g.value_iteration().unwrap();
+        assert_eq!(v.best_recovery, vec![Some(1)]);
+        assert!((v.failure_mode[0] + 8.0).abs() < EPS);
+        g.remove_recovery(0, 1);
+        g.remove_recovery(0, 7);
+        assert_eq!(g.value_iteration().unwrap().best_recovery, vec![None]);
     }
 
     #[test]
