@@ -78,6 +78,42 @@ pub enum EvalError {
     Graph(#[from] GraphError),
 }
 
+/// The learned strategy's high-level policy within one episode: the model's skill graph less
+/// the recoveries that have failed in this episode, solved again after each such failure.
+struct EpisodePlan<'a> {
+    graph: &'a SkillGraph,
+    values: &'a Values,
+    replanned: Option<(SkillGraph, Values)>,
+}
+
+impl<'a> EpisodePlan<'a> {
+    fn new(graph: &'a SkillGraph, values: &'a Values) -> Self {
+        Self {
+            graph,
+            values,
+            replanned: None,
+        }
+    }
+
+    fn best_recovery(&self, m: usize) -> Option<usize> {
+        self.replanned
+            .as_ref()
+            .map_or(self.values, |(_, v)| v)
+            .best_recovery[m]
+    }
+
+    fn recovery_failed(&mut self, m: usize, j: usize) -> Result<(), GraphError> {
+        let mut graph = match self.replanned.take() {
+            Some((g, _)) => g,
+            None => self.graph.clone(),
+        };
+        graph.remove_recovery(m, j);
+        let values = graph.value_iteration()?;
+        self.replanned = Some((graph, values));
+        Ok(())
+    }
+}
+
 /// Runs one episode of `strategy`; `values` are the model's skill-graph values.
 #[allow(clippy::too_many_arguments)]
 pub fn run_episode(
@@ -97,8 +133,8 @@ pub fn run_episode(
     let chain = &model.chain;
     let mut skills = 0;
     let mut last = 0;
-    // The learned strategy's graph for this episode, once a recovery has failed in it.
-    let mut replanned: Option<(SkillGraph, Values)> = None;
+    let mut plan = EpisodePlan::new(&model.graph, values);
+    // The learned recovery just run, until the next belief shows whether it reached a precondition.
     let mut recovering: Option<(usize, usize)> = None;
     if strategy == Strategy::OpenLoop {
         let belief = task.perceive(&sim, &est, &mut rng);
@@ -111,10 +147,7 @@ pub fn run_episode(
         let belief = task.perceive(&sim, &est, &mut rng);
         let applicable = chain.applicable_skill(&belief.state);
         if let (Some((m, j)), None) = (recovering.take(), applicable) {
-            let mut graph = replanned.map_or_else(|| model.graph.clone(), |(g, _)| g);
-            graph.remove_recovery(m, j);
-            let v = graph.value_iteration()?;
-            replanned = Some((graph, v));
+            plan.recovery_failed(m, j)?;
         }
         match applicable {
             Some(j) => {
@@ -129,7 +162,7 @@ pub fn run_episode(
                     let target = match strategy {
                         Strategy::RecoverToPrev => Some(last),
                         Strategy::RecoverToStart => Some(0),
-                        _ => replanned.as_ref().map_or(values, |(_, v)| v).best_recovery[m],
+                        _ => plan.best_recovery(m),
                     };
                     let Some(j) = target else {
                         break;
@@ -234,4 +267,46 @@ pub fn evaluate(
         episodes,
         handle: task.handle.name.clone(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One failure mode after each of two skills; from it, recoveries to rho_0 (q 0.9), rho_1
+    /// (q 0.6) and the goal (q 0.5).
+    fn graph() -> SkillGraph {
+        SkillGraph {
+            nominal_success: vec![0.8, 0.5],
+            failure_given_nominal: vec![vec![1.0], vec![1.0]],
+            recovery_success: vec![vec![Some(0.9), Some(0.6), Some(0.5)]],
+            failure_sizes: vec![1.0],
+            step_cost: 1.0,
+            fail_cost: 10.0,
+        }
+    }
+
+    #[test]
+    fn the_plan_drops_each_failed_recovery_for_the_rest_of_the_episode() {
+        let g = graph();
+        let values = g.value_iteration().unwrap();
+        let mut plan = EpisodePlan::new(&g, &values);
+        let first = plan.best_recovery(0).unwrap();
+        plan.recovery_failed(0, first).unwrap();
+        let second = plan.best_recovery(0).unwrap();
+        assert_ne!(first, second);
+        plan.recovery_failed(0, second).unwrap();
+        let third = plan.best_recovery(0).unwrap();
+        assert!(
+            third != first && third != second,
+            "{first} {second} {third}"
+        );
+        plan.recovery_failed(0, third).unwrap();
+        assert_eq!(plan.best_recovery(0), None);
+        // The model's own graph is left as it was for the next episode.
+        assert_eq!(
+            g.value_iteration().unwrap().best_recovery,
+            vec![Some(first)]
+        );
+    }
 }
