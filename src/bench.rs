@@ -8,6 +8,16 @@ use crate::skills::SkillSet;
 use serde::Serialize;
 use std::time::Instant;
 
+/// Runs `f` on a pool of `threads` worker threads: the benchmark's and the determinism tests'
+/// way of comparing thread counts.
+pub fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool of a positive size can be built")
+        .install(f)
+}
+
 /// CPU time used by this process so far (s) and its peak resident memory (MiB).
 pub fn process_usage() -> (f64, f64) {
     // SAFETY: getrusage writes into the zeroed struct it is given and reads nothing else.
@@ -46,17 +56,12 @@ pub fn sim(
     episodes: u64,
     threads: usize,
 ) -> Result<SimBench, SimError> {
-    let pool = |n: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .expect("a thread pool of a positive size can be built")
-    };
     let run = |n: usize| -> Result<(f64, f64, f64), SimError> {
         let (cpu0, _) = process_usage();
         let start = Instant::now();
-        let eps = pool(n)
-            .install(|| rollout::open_loop(scene, skills, handle, 0.0, 1, episodes, &|| {}))?;
+        let eps = on_threads(n, || {
+            rollout::open_loop(scene, skills, handle, 0.0, 1, episodes, &|| {})
+        })?;
         let wall = start.elapsed().as_secs_f64();
         let (cpu1, _) = process_usage();
         let sim_time: f64 = eps.iter().map(|e| e.sim_time_s).sum();

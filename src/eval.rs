@@ -16,7 +16,7 @@ use crate::sim::SimError;
 use crate::task::Task;
 use crate::train::TrainingState;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// Keeps evaluation's streams apart from training's.
@@ -192,7 +192,7 @@ pub fn run_episode(
 }
 
 /// Mean and standard deviation over seeds of one strategy's success rate and cost.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StrategyResult {
     pub success_rate: f64,
     pub success_sd: f64,
@@ -200,10 +200,10 @@ pub struct StrategyResult {
     pub cost_sd: f64,
 }
 
-/// The evaluation table.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+/// The evaluation table (what `reskill evaluate --json` prints and `reskill report` reads).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
-    pub strategies: BTreeMap<&'static str, StrategyResult>,
+    pub strategies: BTreeMap<String, StrategyResult>,
     pub seeds: usize,
     pub episodes: usize,
     pub handle: String,
@@ -252,7 +252,7 @@ pub fn evaluate(
         let (success_rate, success_sd) = mean_sd(&rates);
         let (cost_m, cost_sd) = mean_sd(&costs);
         table.insert(
-            strategy.name(),
+            strategy.name().to_string(),
             StrategyResult {
                 success_rate,
                 success_sd,
@@ -303,10 +303,7 @@ mod tests {
         );
         plan.recovery_failed(0, third).unwrap();
         assert_eq!(plan.best_recovery(0), None);
-        // The model's own graph is left as it was for the next episode.
-        assert_eq!(
-            g.value_iteration().unwrap().best_recovery,
-            vec![Some(first)]
-        );
+        // The next episode plans afresh.
+        assert_eq!(EpisodePlan::new(&g, &values).best_recovery(0), Some(first));
     }
 }

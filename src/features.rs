@@ -62,10 +62,16 @@ impl Standardizer {
             return Err(DensityError::Empty);
         };
         let d = first.len();
+        if resolution.len() != d {
+            return Err(DensityError::Dimension {
+                expected: d,
+                found: resolution.len(),
+            });
+        }
         let n = data.len() as f64;
         let mut mean = vec![0.0; d];
         for (i, x) in data.iter().enumerate() {
-            if x.len() != d || resolution.len() != d {
+            if x.len() != d {
                 return Err(DensityError::Dimension {
                     expected: d,
                     found: x.len(),

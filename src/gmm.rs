@@ -270,20 +270,22 @@ impl Gmm {
 
     /// Draws a component by weight, then a point from it; returns both.
     pub fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> (usize, DVector<f64>) {
-        let u: f64 = rng.random();
-        let mut cumulative = 0.0;
-        // Rounding can leave the cumulative sum just below u; fall back to the last
-        // component with positive weight.
-        let mut chosen = self.weights.iter().rposition(|w| *w > 0.0).unwrap_or(0);
-        for (k, w) in self.weights.iter().enumerate() {
-            cumulative += w;
-            if u < cumulative {
-                chosen = k;
-                break;
-            }
-        }
+        let chosen = draw_index(&self.weights, rng.random());
         (chosen, self.components[chosen].sample(rng))
     }
+}
+
+/// The index that `u` in [0, sum of `weights`) falls on when the weights are laid end to end.
+fn draw_index(weights: &[f64], u: f64) -> usize {
+    let mut cumulative = 0.0;
+    for (k, w) in weights.iter().enumerate() {
+        cumulative += w;
+        if u < cumulative {
+            return k;
+        }
+    }
+    // Rounding can leave the cumulative sum just below u: the last index with positive weight.
+    weights.iter().rposition(|w| *w > 0.0).unwrap_or(0)
 }
 
 /// One EM run with its scratch buffers, so iterations do not allocate per point.
@@ -360,17 +362,7 @@ impl<'a> Em<'a> {
         while centres.len() < self.opts.components {
             let total: f64 = dist_sq.iter().sum();
             let pick = if total > 0.0 && total.is_finite() {
-                let u = rng.random::<f64>() * total;
-                let mut cumulative = 0.0;
-                let mut pick = dist_sq.iter().rposition(|d| *d > 0.0).unwrap_or(0);
-                for (i, d) in dist_sq.iter().enumerate() {
-                    cumulative += d;
-                    if u < cumulative {
-                        pick = i;
-                        break;
-                    }
-                }
-                pick
+                draw_index(&dist_sq, rng.random::<f64>() * total)
             } else {
                 // All points coincide with centres: any point is as good as another.
                 rng.random_range(0..n)
@@ -567,11 +559,7 @@ mod tests {
     fn fit_is_identical_across_thread_counts() {
         let data = three_clusters(9);
         let fit_with = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .expect("pool");
-            pool.install(|| {
+            crate::bench::on_threads(threads, || {
                 let mut rng = ChaCha8Rng::seed_from_u64(42);
                 let model = Gmm::fit(&data, &opts(4), &mut rng).expect("fit");
                 serde_json::to_string(&model).expect("serialise")
@@ -611,7 +599,7 @@ mod tests {
 
     #[test]
     fn bic_counts_parameters() {
-        const LN_2PI: f64 = 1.837_877_066_409_345_5;
+        let ln_2pi = (2.0 * std::f64::consts::PI).ln();
         let g = Gaussian::new(v(&[0.0, 0.0]), DMatrix::identity(2, 2)).expect("valid");
         let model = Gmm::new(vec![0.5, 0.5], vec![g.clone(), g]).expect("valid");
         let data = [v(&[0.0, 0.0]), v(&[1.0, 0.0])];
@@ -619,7 +607,7 @@ mod tests {
         let expected = -2.0 * model.log_likelihood(&data) + 11.0 * 2f64.ln();
         assert!((model.bic(&data) - expected).abs() < 1e-12);
         assert!(
-            (model.log_likelihood(&data) - (2.0 * -LN_2PI - 0.5)).abs() < 1e-12,
+            (model.log_likelihood(&data) - (2.0 * -ln_2pi - 0.5)).abs() < 1e-12,
             "{}",
             model.log_likelihood(&data)
         );

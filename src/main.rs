@@ -330,10 +330,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     "evaluation on {}: {} seeds x {} episodes",
                     result.handle, seeds, episodes
                 );
-                print!(
-                    "{}",
-                    reskill::report::results_table(&serde_json::to_value(&result)?)
-                );
+                print!("{}", reskill::report::results_table(&result));
             }
         }
         Command::Report {
@@ -351,10 +348,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if let Some(e) = evaluation {
                 let text = std::fs::read_to_string(&e)
                     .with_context(|| format!("reading {}", e.display()))?;
-                let v: serde_json::Value = serde_json::from_str(&text).map_err(|err| {
-                    InputError::Flag(format!("{}: not an evaluation JSON: {err}", e.display()))
-                })?;
-                md.push_str(&reskill::report::results_table(&v));
+                let eval: reskill::eval::Evaluation =
+                    serde_json::from_str(&text).map_err(|err| {
+                        InputError::Flag(format!(
+                            "{}: not an evaluation from `reskill evaluate --json`: {err}",
+                            e.display()
+                        ))
+                    })?;
+                md.push_str(&reskill::report::results_table(&eval));
                 md.push('\n');
             }
             md.push_str(&reskill::report::comparison_table(&runs));

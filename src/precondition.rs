@@ -19,6 +19,9 @@ use serde::{Deserialize, Serialize};
 /// states that differ from them by less than the simulation and perception resolve.
 const REGULARIZATION: f64 = 0.25;
 
+/// A precondition holds where rho(s) = P(+ | s) is at least this.
+pub const HOLDS_AT: f64 = 0.5;
+
 /// A learned precondition.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Precondition {
@@ -101,7 +104,7 @@ impl Precondition {
     }
 
     pub fn holds(&self, s: &WorldState) -> bool {
-        self.probability(s) >= 0.5
+        self.probability(s) >= HOLDS_AT
     }
 }
 

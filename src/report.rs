@@ -2,7 +2,7 @@
 //! failures against REPS queries per allocator (mean and min-max band over seeds) and of how
 //! each allocator spent its queries across recoveries (i, j).
 
-use crate::eval::Strategy;
+use crate::eval::{Evaluation, Strategy};
 use crate::train::TrainingState;
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -39,23 +39,20 @@ impl Run {
 }
 
 /// The evaluation table (rates in %, costs in m; mean +- sd over seeds).
-pub fn results_table(eval: &serde_json::Value) -> String {
+pub fn results_table(eval: &Evaluation) -> String {
     let mut s = String::from("| strategy | success % | cost (m) |\n|---|---|---|\n");
-    if let Some(strategies) = eval["strategies"].as_object() {
-        for name in Strategy::ALL.map(Strategy::name) {
-            let Some(r) = strategies.get(name) else {
-                continue;
-            };
-            let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
-            let _ = writeln!(
-                s,
-                "| {name} | {:.1} +- {:.1} | {:.2} +- {:.2} |",
-                100.0 * f("success_rate"),
-                100.0 * f("success_sd"),
-                f("cost_m"),
-                f("cost_sd")
-            );
-        }
+    for name in Strategy::ALL.map(Strategy::name) {
+        let Some(r) = eval.strategies.get(name) else {
+            continue;
+        };
+        let _ = writeln!(
+            s,
+            "| {name} | {:.1} +- {:.1} | {:.2} +- {:.2} |",
+            100.0 * r.success_rate,
+            100.0 * r.success_sd,
+            r.cost_m,
+            r.cost_sd
+        );
     }
     s
 }

@@ -455,11 +455,7 @@ mod tests {
     fn run_quadratic(threads: usize) -> RepsOutcome {
         let target = DVector::from_column_slice(&[0.7, -0.4]);
         let initial = Gaussian::new(DVector::zeros(2), DMatrix::identity(2, 2)).expect("valid");
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .expect("pool");
-        pool.install(|| {
+        crate::bench::on_threads(threads, || {
             let mut rng = ChaCha8Rng::seed_from_u64(17);
             optimize(
                 &initial,
@@ -475,7 +471,12 @@ mod tests {
     fn quadratic_toy_problem_converges_deterministically() {
         let target = DVector::from_column_slice(&[0.7, -0.4]);
         let out = run_quadratic(2);
-        assert!(out.history.len() <= 10);
+        // It stops early only once an update reached the success rate that ends a query.
+        let last = out.history.last().expect("at least one update");
+        assert!(
+            out.history.len() == 10 || last.success_rate >= 0.9,
+            "{last:?}"
+        );
         assert_eq!(out.rollouts_run, 40 * out.history.len());
         let dist = (out.policy.mean() - &target).norm();
         assert!(

@@ -15,6 +15,7 @@ use crate::precondition::{self, Chain, ChainingConfig};
 use crate::recovery::{self, RecoveryDatum, RecoveryPolicy};
 use crate::reps::{self, RepsError, RepsOptions, Rollout};
 use crate::sim::{Sim, SimError};
+use crate::skills::RECOVERY_DIM;
 use crate::task::Task;
 use nalgebra::{DMatrix, DVector};
 use rand::Rng;
@@ -385,14 +386,15 @@ fn rollout(
     state: &TrainingState,
     start: &Sim,
     target: usize,
-    theta: &[f64; 21],
+    theta: &[f64; RECOVERY_DIM],
 ) -> Rollout {
     let mut sim = start.clone();
     task.run_recovery(&mut sim, theta);
     let end = sim.world_state();
     let rho = &state.chain.preconditions[target];
     let goal = target + 1 == state.targets();
-    let ret = 0.1 * rho.log_density(&end).max(-1000.0) + 10.0 * rho.probability(&end);
+    let p = rho.probability(&end);
+    let ret = 0.1 * rho.log_density(&end).max(-1000.0) + 10.0 * p;
     if !ret.is_finite() {
         // A state the densities cannot score (a simulation blow-up) is a failed rollout.
         return Rollout {
@@ -403,7 +405,7 @@ fn rollout(
     let success = if goal {
         task.door_open(&sim)
     } else {
-        rho.holds(&end)
+        p >= precondition::HOLDS_AT
     };
     Rollout { ret, success }
 }
@@ -548,8 +550,8 @@ pub fn checkpoint_path(out: &Path) -> PathBuf {
 }
 
 /// Trains to the budget, checkpointing after every query, and writes the model to `out`.
-/// With `resume`, continues from `out`'s checkpoint when there is one (it must have been made
-/// with the same configuration). `on_round` sees each round and its wall time.
+/// With `resume`, continues from `out`'s checkpoint when there is one, or returns the finished
+/// model at `out` (either must have been made with the same configuration). `on_round` sees each round and its wall time.
 pub fn train(
     task: &Task,
     cfg: &TrainConfig,
@@ -558,22 +560,23 @@ pub fn train(
     on_round: &mut dyn FnMut(&RoundLog, f64),
 ) -> Result<TrainingState, TrainError> {
     let ckpt = checkpoint_path(out);
+    // What `--resume` continues from must have been made with this configuration.
+    let resumable = |file: &Path, model: Model, what: &str| {
+        if model.state.config == *cfg {
+            Ok(model.state)
+        } else {
+            Err(TrainError::Resume(format!(
+                "{}: the {what} was made with a different training configuration",
+                file.display()
+            )))
+        }
+    };
     if resume && !ckpt.exists() && out.exists() {
         // Nothing left to resume: the run finished.
-        let model = Model::load_complete(out)?;
-        if model.state.config == *cfg {
-            return Ok(model.state);
-        }
+        return resumable(out, Model::load_complete(out)?, "model");
     }
     let mut state = if resume && ckpt.exists() {
-        let model = Model::load(&ckpt)?;
-        if model.state.config != *cfg {
-            return Err(TrainError::Resume(format!(
-                "{}: the checkpoint was made with a different training configuration",
-                ckpt.display()
-            )));
-        }
-        model.state
+        resumable(&ckpt, Model::load(&ckpt)?, "checkpoint")?
     } else {
         let state = prepare(task, cfg)?;
         Model::new(state.clone(), false).save(&ckpt)?;

@@ -1,6 +1,7 @@
 //! The learning stack end to end on a tiny profile: training is deterministic and resumable, the
 //! model file is checked on load and never left half-written, evaluation reports every strategy.
 
+use reskill::bench::on_threads;
 use reskill::config::SceneConfig;
 use reskill::model::{Model, ModelError};
 use reskill::skills::SkillSet;
@@ -43,13 +44,17 @@ fn reskill(args: &[&str]) -> Output {
 fn checkpointed_training_continues_exactly() {
     let cfg = TrainConfig::load(&tiny()).unwrap();
     let task = task(&cfg);
-    let mut straight = train::prepare(&task, &cfg).unwrap();
+    let prepared = train::prepare(&task, &cfg).unwrap();
+    let mut straight = prepared.clone();
     assert_eq!(
         straight.chain.preconditions.len(),
         4,
         "three skills and the goal"
     );
-    assert!(!straight.failure_modes.is_empty() && !straight.discovery.failures.is_empty());
+    // Clustering keeps only failure modes that some discovered failure belongs to.
+    for m in 0..straight.failure_modes.len() {
+        assert!(!straight.members(m).is_empty(), "failure mode {m} is empty");
+    }
     for _ in 0..cfg.allocation.budget {
         train::run_query(&task, &mut straight).unwrap();
     }
@@ -58,7 +63,7 @@ fn checkpointed_training_continues_exactly() {
     // The same run, saved to a checkpoint and read back after the first query.
     let dir = temp_dir("resume-lib");
     let ckpt = dir.join("m.json.ckpt");
-    let mut resumed = train::prepare(&task, &cfg).unwrap();
+    let mut resumed = prepared;
     train::run_query(&task, &mut resumed).unwrap();
     Model::new(resumed, false).save(&ckpt).unwrap();
     let mut resumed = Model::load(&ckpt).unwrap().state;
@@ -146,6 +151,16 @@ fn a_killed_run_resumes_to_the_same_model_file() {
         !ckpt.exists(),
         "the checkpoint is removed once the model is written"
     );
+    // Resuming the finished run with another configuration is refused and keeps the model.
+    let mut other = train_args(&b, true);
+    other.extend(["--seed".to_string(), "9".to_string()]);
+    let o = run(&other);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("different training configuration"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
 
     // The model evaluates: one object with every strategy, rates within [0, 1].
     let o = reskill(&[
@@ -199,13 +214,38 @@ fn a_killed_run_resumes_to_the_same_model_file() {
         md.contains("| learned |") && md.contains("| open-loop |"),
         "{md}"
     );
-    for svg in ["vof.svg", "allocation.svg"] {
-        let text = std::fs::read_to_string(out.join(svg)).unwrap();
-        assert!(
-            text.starts_with("<svg") && (text.contains("<polyline") || text.contains("<rect x=")),
-            "{svg}"
-        );
-    }
+    // The VoF plot draws a line per allocator, the allocation plot a bar per recovery trained
+    // (beyond the frame's own rectangle).
+    let vof = std::fs::read_to_string(out.join("vof.svg")).unwrap();
+    assert!(
+        vof.starts_with("<svg") && vof.contains("<polyline"),
+        "{vof}"
+    );
+    let bars = std::fs::read_to_string(out.join("allocation.svg")).unwrap();
+    assert!(
+        bars.starts_with("<svg") && bars.matches("<rect x=").count() > 1,
+        "{bars}"
+    );
+
+    // An evaluation file that lacks a figure is refused, naming the file and the field.
+    let bad = dir.join("bad-eval.json");
+    std::fs::write(
+        &bad,
+        r#"{"strategies": {"learned": {"success_rate": 0.5}}}"#,
+    )
+    .unwrap();
+    assert_input_error(
+        &reskill(&[
+            "report",
+            "--models",
+            a.to_str().unwrap(),
+            "--evaluation",
+            bad.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]),
+        &["bad-eval.json", "success_sd"],
+    );
 }
 
 fn assert_input_error(o: &Output, needles: &[&str]) {
@@ -227,19 +267,25 @@ fn bad_model_files_are_rejected_with_the_reason() {
     Model::new(state, true).save(&good).unwrap();
     let text = std::fs::read_to_string(&good).unwrap();
     let model = Model::load(&good).unwrap();
-    // Every discovered failure is rebuilt exactly by replaying its episode.
+    // Every discovered failure is rebuilt exactly by replaying its episode; a replay that does
+    // not reach the recorded state (here: another seed's episode) is refused.
     let s = &model.state;
-    for f in s.discovery.failures.iter().take(3) {
-        let sim = reskill::discovery::replay(
+    let replay = |f, seed| {
+        reskill::discovery::replay(
             &task,
             &s.chain,
             &s.config.discovery,
             s.config.sigma,
-            s.config.seed,
+            seed,
             f,
         )
-        .unwrap();
-        assert_eq!(sim.world_state(), f.state);
+    };
+    for f in s.discovery.failures.iter().take(3) {
+        replay(f, s.config.seed).unwrap();
+        assert!(matches!(
+            replay(f, s.config.seed + 1),
+            Err(reskill::discovery::ReplayError::Diverged { .. })
+        ));
     }
 
     // Parts that parse but do not fit together.
@@ -327,43 +373,24 @@ fn bad_training_configs_name_the_field_and_leave_the_model_alone() {
     let out = dir.join("model.json");
     std::fs::write(&out, "previous model").unwrap();
     let o = out.to_str().unwrap();
+    // `reskill train --config CONFIG --out model.json EXTRA...`
+    let train = |config: &std::path::Path, extra: &[&str]| {
+        let mut args = vec!["train", "--config", config.to_str().unwrap(), "--out", o];
+        args.extend_from_slice(extra);
+        reskill(&args)
+    };
     let zero = variant("zero.yaml", "  rollouts: 6", "  rollouts: 0");
-    assert_input_error(
-        &reskill(&["train", "--config", zero.to_str().unwrap(), "--out", o]),
-        &["zero.yaml", "reps.rollouts", "0"],
-    );
+    assert_input_error(&train(&zero, &[]), &["zero.yaml", "reps.rollouts", "0"]);
     let nan = variant("nan.yaml", "  epsilon: 0.5", "  epsilon: .nan");
+    assert_input_error(&train(&nan, &[]), &["reps.epsilon", "NaN"]);
     assert_input_error(
-        &reskill(&["train", "--config", nan.to_str().unwrap(), "--out", o]),
-        &["reps.epsilon", "NaN"],
-    );
-    assert_input_error(
-        &reskill(&[
-            "train",
-            "--config",
-            tiny().to_str().unwrap(),
-            "--out",
-            o,
-            "--budget",
-            "0",
-        ]),
+        &train(&tiny(), &["--budget", "0"]),
         &["allocation.budget", "0"],
     );
-    assert_input_error(
-        &reskill(&[
-            "train",
-            "--config",
-            tiny().to_str().unwrap(),
-            "--out",
-            o,
-            "--allocator",
-            "greedy",
-        ]),
-        &["greedy"],
-    );
+    assert_input_error(&train(&tiny(), &["--allocator", "greedy"]), &["greedy"]);
     // A run that fails after starting (too few episodes to find failures) leaves the old file.
     let few = variant("few.yaml", "  episodes: 80", "  episodes: 1");
-    let r = reskill(&["train", "--config", few.to_str().unwrap(), "--out", o]);
+    let r = train(&few, &[]);
     assert!(!r.status.success());
     assert!(
         String::from_utf8_lossy(&r.stderr).contains("failures"),
@@ -378,15 +405,11 @@ fn training_is_the_same_whatever_the_thread_count() {
     let cfg = TrainConfig::load(&tiny()).unwrap();
     let task = task(&cfg);
     let run = |threads: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                let mut state = train::prepare(&task, &cfg).unwrap();
-                train::run_query(&task, &mut state).unwrap();
-                serde_json::to_string(&state).unwrap()
-            })
+        on_threads(threads, || {
+            let mut state = train::prepare(&task, &cfg).unwrap();
+            train::run_query(&task, &mut state).unwrap();
+            serde_json::to_string(&state).unwrap()
+        })
     };
     assert_eq!(run(1), run(2));
 }

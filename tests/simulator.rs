@@ -2,6 +2,7 @@
 //! DH kinematics, the latch, snapshots, and determinism across thread counts.
 
 use rand::{Rng, SeedableRng};
+use reskill::bench::on_threads;
 use reskill::config::SceneConfig;
 use reskill::episode::run_open_loop;
 use reskill::estimator::handle_frame;
@@ -180,12 +181,10 @@ fn same_seed_gives_identical_episodes_whatever_the_thread_count() {
     let (scene, skills) = setup();
     let handle = scene.handle(&scene.default_handle).unwrap();
     let run = |threads: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| rollout::open_loop(&scene, &skills, handle, 0.02, 11, 12, &|| {}))
-            .unwrap()
+        on_threads(threads, || {
+            rollout::open_loop(&scene, &skills, handle, 0.02, 11, 12, &|| {})
+        })
+        .unwrap()
     };
     let one = run(1);
     let two = run(2);
