@@ -1,15 +1,11 @@
 //! The `reskill` command line: machine-readable output, and bad input rejected with exit status 2
 //! and a message naming what was wrong.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn reskill(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_reskill"))
-        .args(args)
-        .output()
-        .expect("reskill runs")
-}
+use common::{assert_input_error, reskill};
+use std::path::{Path, PathBuf};
+use std::process::Output;
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
@@ -28,30 +24,19 @@ fn write_temp(test: &str, name: &str, text: &str) -> PathBuf {
     p
 }
 
+/// A copy of `config/FILE` with the first `from` replaced by `to`.
+fn config_with(test: &str, file: &str, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(config_dir().join(file)).unwrap();
+    assert!(text.contains(from), "{file} has `{from}`");
+    write_temp(test, file, &text.replacen(from, to, 1))
+}
+
 fn scene_with(test: &str, from: &str, to: &str) -> PathBuf {
-    let text = std::fs::read_to_string(config_dir().join("scene.yaml")).unwrap();
-    assert!(text.contains(from), "scene.yaml has `{from}`");
-    write_temp(test, "scene.yaml", &text.replacen(from, to, 1))
+    config_with(test, "scene.yaml", from, to)
 }
 
 fn skills_with(test: &str, from: &str, to: &str) -> PathBuf {
-    let text = std::fs::read_to_string(config_dir().join("skills.yaml")).unwrap();
-    assert!(text.contains(from), "skills.yaml has `{from}`");
-    write_temp(test, "skills.yaml", &text.replacen(from, to, 1))
-}
-
-fn assert_input_error(o: &Output, needles: &[&str]) {
-    assert_eq!(
-        o.status.code(),
-        Some(2),
-        "exit status; stderr: {}",
-        stderr(o)
-    );
-    let err = stderr(o);
-    for n in needles {
-        assert!(err.contains(n), "stderr lacks `{n}`: {err}");
-    }
-    assert!(!err.contains("panicked"), "{err}");
+    config_with(test, "skills.yaml", from, to)
 }
 
 #[test]

@@ -1,6 +1,9 @@
 //! The learning stack end to end on a tiny profile: training is deterministic and resumable, the
 //! model file is checked on load and never left half-written, evaluation reports every strategy.
 
+mod common;
+
+use common::{assert_input_error, reskill};
 use reskill::bench::on_threads;
 use reskill::config::SceneConfig;
 use reskill::model::{Model, ModelError};
@@ -8,7 +11,7 @@ use reskill::skills::SkillSet;
 use reskill::task::Task;
 use reskill::train::{self, TrainConfig};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn tiny() -> PathBuf {
@@ -31,13 +34,6 @@ fn temp_dir(test: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
-}
-
-fn reskill(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_reskill"))
-        .args(args)
-        .output()
-        .expect("reskill runs")
 }
 
 #[test]
@@ -81,12 +77,6 @@ fn a_killed_run_resumes_to_the_same_model_file() {
     let dir = temp_dir("resume-cli");
     let (a, b) = (dir.join("a.json"), dir.join("b.json"));
     let cfg = tiny();
-    let run = |args: &[String]| {
-        Command::new(env!("CARGO_BIN_EXE_reskill"))
-            .args(args)
-            .output()
-            .unwrap()
-    };
     // The same four-query training run, into `out`, optionally resumed.
     let train_args = |out: &Path, resume: bool| -> Vec<String> {
         let mut args = [
@@ -106,7 +96,7 @@ fn a_killed_run_resumes_to_the_same_model_file() {
         }
         args
     };
-    let o = run(&train_args(&a, false));
+    let o = reskill(&train_args(&a, false));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 
     let mut child = Command::new(env!("CARGO_BIN_EXE_reskill"))
@@ -140,7 +130,7 @@ fn a_killed_run_resumes_to_the_same_model_file() {
     let kept = Model::load(&ckpt).unwrap().state.log.len();
     assert!((1..4).contains(&kept), "the checkpoint kept {kept} queries");
 
-    let o = run(&train_args(&b, true));
+    let o = reskill(&train_args(&b, true));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(
         std::fs::read(&a).unwrap(),
@@ -154,7 +144,7 @@ fn a_killed_run_resumes_to_the_same_model_file() {
     // Resuming the finished run with another configuration is refused and keeps the model.
     let mut other = train_args(&b, true);
     other.extend(["--seed".to_string(), "9".to_string()]);
-    let o = run(&other);
+    let o = reskill(&other);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         !o.status.success() && err.contains("different training configuration"),
@@ -246,15 +236,6 @@ fn a_killed_run_resumes_to_the_same_model_file() {
         ]),
         &["bad-eval.json", "success_sd"],
     );
-}
-
-fn assert_input_error(o: &Output, needles: &[&str]) {
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "exit status; stderr: {err}");
-    for n in needles {
-        assert!(err.contains(n), "stderr lacks `{n}`: {err}");
-    }
-    assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]
