@@ -43,10 +43,44 @@ pub struct Model {
     pub state: TrainingState,
 }
 
+/// A model file as written: the same fields as `Model`, with the state borrowed, so that
+/// checkpointing after every query does not copy the training state.
+#[derive(Serialize)]
+struct ModelFile<'a> {
+    format: &'a str,
+    version: u32,
+    complete: bool,
+    state: &'a TrainingState,
+}
+
 #[derive(Deserialize)]
 struct Header {
     format: Option<String>,
     version: Option<u64>,
+}
+
+/// Writes `state` as a model file (a checkpoint unless `complete`) next to `file` and renames it
+/// into place.
+pub fn save_state(state: &TrainingState, complete: bool, file: &Path) -> Result<(), ModelError> {
+    let model = ModelFile {
+        format: FORMAT,
+        version: VERSION,
+        complete,
+        state,
+    };
+    let err = |source| ModelError::Write {
+        file: file.to_path_buf(),
+        source,
+    };
+    let mut tmp = file.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    let text = serde_json::to_vec(&model).map_err(|e| err(std::io::Error::other(e)))?;
+    let mut f = std::fs::File::create(&tmp).map_err(err)?;
+    f.write_all(&text).map_err(err)?;
+    f.sync_all().map_err(err)?;
+    drop(f);
+    std::fs::rename(&tmp, file).map_err(err)
 }
 
 impl Model {
@@ -61,19 +95,7 @@ impl Model {
 
     /// Writes the model next to `file` and renames it into place.
     pub fn save(&self, file: &Path) -> Result<(), ModelError> {
-        let err = |source| ModelError::Write {
-            file: file.to_path_buf(),
-            source,
-        };
-        let mut tmp = file.as_os_str().to_owned();
-        tmp.push(".tmp");
-        let tmp = PathBuf::from(tmp);
-        let text = serde_json::to_vec(self).map_err(|e| err(std::io::Error::other(e)))?;
-        let mut f = std::fs::File::create(&tmp).map_err(err)?;
-        f.write_all(&text).map_err(err)?;
-        f.sync_all().map_err(err)?;
-        drop(f);
-        std::fs::rename(&tmp, file).map_err(err)
+        save_state(&self.state, self.complete, file)
     }
 
     /// Reads a model file of a finished training run.

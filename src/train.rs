@@ -10,7 +10,7 @@ use crate::discovery::{self, Discovery, DiscoveryConfig};
 use crate::episode::episode_rng;
 use crate::gaussian::{DensityError, Gaussian};
 use crate::graph::{GraphError, SkillGraph};
-use crate::model::{Model, ModelError};
+use crate::model::{self, Model, ModelError};
 use crate::precondition::{self, Chain, ChainingConfig};
 use crate::recovery::{self, RecoveryDatum, RecoveryPolicy};
 use crate::reps::{self, RepsError, RepsOptions, Rollout};
@@ -579,7 +579,7 @@ pub fn train(
         resumable(&ckpt, Model::load(&ckpt)?, "checkpoint")?
     } else {
         let state = prepare(task, cfg)?;
-        Model::new(state.clone(), false).save(&ckpt)?;
+        model::save_state(&state, false, &ckpt)?;
         state
     };
     while state.allocation.queries() < cfg.allocation.budget {
@@ -587,10 +587,10 @@ pub fn train(
         let Some(log) = run_query(task, &mut state)? else {
             break;
         };
-        Model::new(state.clone(), false).save(&ckpt)?;
+        model::save_state(&state, false, &ckpt)?;
         on_round(&log, t0.elapsed().as_secs_f64());
     }
-    Model::new(state.clone(), true).save(out)?;
+    model::save_state(&state, true, out)?;
     // The model is safely in place; the checkpoint has served its purpose.
     let _ = std::fs::remove_file(&ckpt);
     Ok(state)
