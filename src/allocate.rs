@@ -50,9 +50,8 @@ pub enum AllocateError {
     Graph(#[from] GraphError),
 }
 
-/// How to spend the REPS budget.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case", tag = "kind")]
+/// How to spend the REPS budget (built from the profile's `allocation` section).
+#[derive(Clone, Debug, PartialEq)]
 pub enum Allocator {
     /// Round-robin for `warmup_rounds` rounds (so each recovery has a trend), then the largest
     /// optimistic VoF J^U using the last `window` improvements at confidence `alpha`.
@@ -225,10 +224,10 @@ fn check_alpha(alpha: f64) -> Result<(), AllocateError> {
     }
 }
 
-/// The candidate with the highest score; ties go to the lowest recovery in row-major order.
-/// Scores closer than this are equal (VoF sums carry rounding error).
+/// MetaReSkill scores closer than this are equal (VoF sums carry rounding error).
 const SCORE_TIE: f64 = 1e-12;
 
+/// The candidate with the highest score; ties go to the lowest recovery in row-major order.
 fn best(candidates: Vec<Choice>) -> Option<Choice> {
     candidates.into_iter().reduce(|a, b| {
         if b.score > a.score || (b.score == a.score && b.recovery < a.recovery) {
@@ -740,25 +739,5 @@ mod tests {
                 "{e}"
             );
         }
-    }
-
-    #[test]
-    fn allocator_config_uses_kind_tags() {
-        let a: Allocator =
-            serde_json::from_str(r#"{"kind":"ucb1","c":0.02,"initial_pulls":4}"#).unwrap();
-        assert_eq!(
-            a,
-            Allocator::Ucb1 {
-                c: 0.02,
-                initial_pulls: 4
-            }
-        );
-        let a: Allocator = serde_json::from_str(
-            r#"{"kind":"meta-re-skill","warmup_rounds":2,"alpha":0.95,"window":3}"#,
-        )
-        .unwrap();
-        assert_eq!(a, META);
-        let a: Allocator = serde_json::from_str(r#"{"kind":"round-robin"}"#).unwrap();
-        assert_eq!(a, Allocator::RoundRobin);
     }
 }
