@@ -110,6 +110,64 @@ fn svg_frame(title: &str, x_label: &str, y_label: &str) -> String {
     )
 }
 
+/// The VoF axis. Training takes the VoF from about -c_fail to a few step costs, so when every
+/// VoF is negative the axis is logarithmic in the cost -VoF (a linear one would flatten all but
+/// the first queries); otherwise linear. Values are mapped to an increasing coordinate.
+struct VofAxis {
+    log: bool,
+    lo: f64,
+    hi: f64,
+}
+
+impl VofAxis {
+    fn of(values: impl Iterator<Item = f64> + Clone) -> Self {
+        let log = values.clone().next().is_some() && values.clone().all(|v| v < 0.0);
+        let mut axis = VofAxis {
+            log,
+            lo: f64::INFINITY,
+            hi: f64::NEG_INFINITY,
+        };
+        for v in values {
+            let t = axis.t(v);
+            (axis.lo, axis.hi) = (axis.lo.min(t), axis.hi.max(t));
+        }
+        if axis.lo > axis.hi {
+            (axis.lo, axis.hi) = (-1.0, 1.0);
+        } else if axis.lo == axis.hi {
+            (axis.lo, axis.hi) = (axis.lo - 1.0, axis.lo + 1.0);
+        }
+        axis
+    }
+
+    fn t(&self, v: f64) -> f64 {
+        if self.log { -(-v).log10() } else { v }
+    }
+
+    /// Where `v` falls between the bottom (0) and the top (1) of the plot.
+    fn frac(&self, v: f64) -> f64 {
+        (self.t(v) - self.lo) / (self.hi - self.lo)
+    }
+
+    /// Labelled values: the ends of the range and, on a log axis, the powers of ten between.
+    fn ticks(&self) -> Vec<f64> {
+        let end = |t: f64| if self.log { -(10f64.powf(-t)) } else { t };
+        let mut ticks = vec![end(self.lo), end(self.hi)];
+        if self.log {
+            let min_gap = 14.0 / (H - 2.0 * PAD);
+            for p in (-self.hi).ceil() as i32..=(-self.lo).floor() as i32 {
+                let v = -(10f64.powi(p));
+                if ticks
+                    .iter()
+                    .all(|&e| (self.frac(v) - self.frac(e)).abs() > min_gap)
+                {
+                    ticks.push(v);
+                }
+            }
+        }
+        ticks
+    }
+}
+
 /// VoF against REPS queries: per allocator, the mean over seeds and the min-max band.
 pub fn vof_plot(runs: &[Run]) -> String {
     let mut groups: BTreeMap<&str, Vec<&Run>> = BTreeMap::new();
@@ -117,34 +175,38 @@ pub fn vof_plot(runs: &[Run]) -> String {
         groups.entry(&r.allocator).or_default().push(r);
     }
     let len = runs.iter().map(|r| r.vof.len()).max().unwrap_or(1).max(2);
-    let all = runs.iter().flat_map(|r| r.vof.iter().copied());
-    let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-        (a.min(v), b.max(v))
-    });
-    let (lo, hi) = if lo < hi {
-        (lo, hi)
-    } else {
-        (lo - 1.0, lo + 1.0)
-    };
+    let axis = VofAxis::of(runs.iter().flat_map(|r| r.vof.iter().copied()));
     let x = |q: usize| PAD + (W - 2.0 * PAD) * q as f64 / (len - 1) as f64;
-    let y = |v: f64| H - PAD - (H - 2.0 * PAD) * (v - lo) / (hi - lo);
-    let mut s = svg_frame("Value of failures during training", "REPS queries", "VoF");
-    for (t, v) in [(0usize, lo), (len - 1, hi)] {
+    let y = |v: f64| H - PAD - (H - 2.0 * PAD) * axis.frac(v);
+    let y_label = if axis.log { "VoF (log scale)" } else { "VoF" };
+    let mut s = svg_frame("Value of failures during training", "REPS queries", y_label);
+    for t in [0, len - 1] {
         let _ = writeln!(
             s,
             "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{t}</text>",
             x(t),
             H - PAD + 15.0
         );
+    }
+    for v in axis.ticks() {
         let _ = writeln!(
             s,
-            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{v:.2}</text>",
+            "<line x1=\"{PAD}\" y1=\"{0:.1}\" x2=\"{1}\" y2=\"{0:.1}\" stroke=\"#ddd\"/>\n\
+             <text x=\"{2:.1}\" y=\"{3:.1}\" text-anchor=\"end\">{v:.2}</text>",
+            y(v),
+            W - PAD,
             PAD - 5.0,
             y(v) + 4.0
         );
     }
     for (g, (name, rs)) in groups.iter().enumerate() {
         let colour = COLOURS[g % COLOURS.len()];
+        // Allocators agree during MetaReSkill's round-robin warm-up: dashes keep both visible.
+        let dash = if g > 0 {
+            " stroke-dasharray=\"6 4\""
+        } else {
+            ""
+        };
         let at =
             |q: usize| -> Vec<f64> { rs.iter().filter_map(|r| r.vof.get(q).copied()).collect() };
         let n = rs.iter().map(|r| r.vof.len()).min().unwrap_or(0);
@@ -171,13 +233,14 @@ pub fn vof_plot(runs: &[Run]) -> String {
         );
         let _ = writeln!(
             s,
-            "<polyline points=\"{mean}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"2\"/>"
+            "<polyline points=\"{mean}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"2\"{dash}/>"
         );
+        // The legend sits bottom right, below curves that rise early and stay high.
         let _ = writeln!(
             s,
-            "<text x=\"{:.1}\" y=\"{:.1}\" fill=\"{colour}\">{name} ({} seeds)</text>",
-            PAD + 10.0,
-            PAD + 18.0 * (g + 1) as f64,
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\" fill=\"{colour}\">{name} ({} seeds)</text>",
+            W - PAD - 10.0,
+            H - PAD - 10.0 - 18.0 * (groups.len() - 1 - g) as f64,
             rs.len()
         );
     }
@@ -250,4 +313,44 @@ pub fn allocation_plot(runs: &[Run]) -> String {
     }
     s.push_str("</svg>\n");
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(allocator: &str, vof: Vec<f64>) -> Run {
+        Run {
+            allocator: allocator.into(),
+            seed: 1,
+            vof,
+            allocation: BTreeMap::new(),
+        }
+    }
+
+    #[test]
+    fn negative_vof_is_plotted_on_a_log_axis_of_the_cost() {
+        let axis = VofAxis::of([-100.0, -10.0, -1.0].into_iter());
+        assert!(axis.log);
+        assert!((axis.frac(-100.0)).abs() < 1e-12);
+        assert!((axis.frac(-10.0) - 0.5).abs() < 1e-12);
+        assert!((axis.frac(-1.0) - 1.0).abs() < 1e-12);
+        let svg = vof_plot(&[run("metareskill", vec![-100.0, -10.0, -1.0])]);
+        assert!(svg.contains("VoF (log scale)"));
+        for label in [">-100.00<", ">-10.00<", ">-1.00<"] {
+            assert!(svg.contains(label), "missing tick {label}");
+        }
+        // The mean passes the middle of the plot at -10.
+        let mid = H / 2.0;
+        assert!(svg.contains(&format!(",{mid:.1} ")), "{svg}");
+    }
+
+    #[test]
+    fn a_vof_of_zero_or_above_gets_a_linear_axis() {
+        let axis = VofAxis::of([-4.0, 0.0, 4.0].into_iter());
+        assert!(!axis.log);
+        assert!((axis.frac(0.0) - 0.5).abs() < 1e-12);
+        let svg = vof_plot(&[run("round-robin", vec![-4.0, 0.0, 4.0])]);
+        assert!(svg.contains(">VoF<") && !svg.contains("log scale"));
+    }
 }
