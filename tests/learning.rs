@@ -189,15 +189,18 @@ fn a_killed_run_resumes_to_the_same_model_file() {
     let eval = dir.join("eval.json");
     std::fs::write(&eval, &o.stdout).unwrap();
     let out = dir.join("report");
-    let o = reskill(&[
-        "report",
-        "--models",
-        a.to_str().unwrap(),
-        "--evaluation",
-        eval.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let report = |evaluation: &std::path::Path| {
+        reskill(&[
+            "report",
+            "--models",
+            a.to_str().unwrap(),
+            "--evaluation",
+            evaluation.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let o = report(&eval);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
     assert!(
@@ -224,18 +227,7 @@ fn a_killed_run_resumes_to_the_same_model_file() {
         r#"{"strategies": {"learned": {"success_rate": 0.5}}}"#,
     )
     .unwrap();
-    assert_input_error(
-        &reskill(&[
-            "report",
-            "--models",
-            a.to_str().unwrap(),
-            "--evaluation",
-            bad.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]),
-        &["bad-eval.json", "success_sd"],
-    );
+    assert_input_error(&report(&bad), &["bad-eval.json", "success_sd"]);
 }
 
 #[test]
