@@ -4,6 +4,7 @@
 use crate::config::{ControllerConfig, GripperConfig};
 use crate::kinematics::{EFFORT, Joints, N_JOINTS};
 use rapier3d::prelude::*;
+use rapier3d_urdf::urdf_rs::{self, Collision, Geometry};
 use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
 
 /// The URDF shipped with reskill (assets/panda.urdf).
@@ -60,8 +61,10 @@ impl Panda {
                 )),
             ..Default::default()
         };
-        let (robot, model) = UrdfRobot::from_str(urdf, options, std::path::Path::new("."))
-            .map_err(|e| PandaError::Urdf(e.to_string()))?;
+        let mut model =
+            urdf_rs::read_from_string(urdf).map_err(|e| PandaError::Urdf(e.to_string()))?;
+        merge_capsules(&mut model);
+        let robot = UrdfRobot::from_robot(&model, options, std::path::Path::new("."));
         let link_names: Vec<String> = robot
             .links
             .iter()
@@ -244,5 +247,85 @@ impl Panda {
                 data.set_motor_max_force(JointAxis::LinX, force as Real);
             }
         }
+    }
+}
+
+/// URDF has no capsule, so the arm's links are written as a cylinder capped by two spheres of its
+/// radius (what urdfdom, robot_state_publisher and RViz read). The simulator merges each such
+/// triple back into rapier's capsule: the same surface as one convex shape, one contact manifold
+/// instead of three.
+fn merge_capsules(robot: &mut urdf_rs::Robot) {
+    for link in &mut robot.links {
+        let mut merged = Vec::with_capacity(link.collision.len());
+        let mut rest = link.collision.as_slice();
+        while let Some(first) = rest.first() {
+            let capsule = match rest {
+                [cylinder, a, b, ..] => capsule(cylinder, a, b),
+                _ => None,
+            };
+            match capsule {
+                Some(geometry) => {
+                    merged.push(Collision {
+                        geometry,
+                        ..first.clone()
+                    });
+                    rest = &rest[3..];
+                }
+                None => {
+                    merged.push(first.clone());
+                    rest = &rest[1..];
+                }
+            }
+        }
+        link.collision = merged;
+    }
+}
+
+/// The capsule that `cylinder` capped by spheres `a` and `b` of its radius, centred on its two
+/// end faces, make.
+fn capsule(cylinder: &Collision, a: &Collision, b: &Collision) -> Option<Geometry> {
+    let Geometry::Cylinder { radius, length } = cylinder.geometry else {
+        return None;
+    };
+    let o = &cylinder.origin;
+    let rotation = nalgebra::Rotation3::from_euler_angles(o.rpy[0], o.rpy[1], o.rpy[2]);
+    let axis = rotation * nalgebra::Vector3::z() * (length / 2.0);
+    let centre = nalgebra::Vector3::from(*o.xyz);
+    let cap = |c: &Collision, end: nalgebra::Vector3<f64>| {
+        matches!(c.geometry, Geometry::Sphere { radius: r } if (r - radius).abs() < 1e-9)
+            && (nalgebra::Vector3::from(*c.origin.xyz) - end).norm() < 1e-5
+    };
+    (cap(a, centre + axis) && cap(b, centre - axis)).then_some(Geometry::Capsule { radius, length })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn capped_cylinders_become_the_arms_seven_capsules() {
+        let mut robot = urdf_rs::read_from_string(PANDA_URDF).unwrap();
+        merge_capsules(&mut robot);
+        let shapes: Vec<&Geometry> = robot
+            .links
+            .iter()
+            .flat_map(|l| l.collision.iter().map(|c| &c.geometry))
+            .collect();
+        let capsules = shapes
+            .iter()
+            .filter(|g| matches!(g, Geometry::Capsule { .. }))
+            .count();
+        assert_eq!(capsules, 7, "{shapes:?}");
+        assert!(!shapes.iter().any(|g| matches!(g, Geometry::Sphere { .. })));
+    }
+
+    #[test]
+    fn a_sphere_off_the_cylinders_end_is_left_alone() {
+        let mut robot = urdf_rs::read_from_string(PANDA_URDF).unwrap();
+        let link = robot.links.iter_mut().find(|l| l.name == "panda_link1").unwrap();
+        link.collision[1].origin.xyz[2] += 0.001;
+        merge_capsules(&mut robot);
+        let link = robot.links.iter().find(|l| l.name == "panda_link1").unwrap();
+        assert_eq!(link.collision.len(), 3);
     }
 }
