@@ -1,0 +1,9 @@
+//! reskill's ROS 2 nodes: thin shells over the learning stack (`reskill`), wired to topics,
+//! services and actions with ros2-client. `reskill_sim` stands in for the Panda behind
+//! franka_ros2's names; [`franka::FrankaRobot`] drives any arm behind those names.
+
+pub mod franka;
+pub mod gripper;
+pub mod params;
+pub mod ros;
+pub mod sim;

@@ -1,0 +1,116 @@
+//! What every reskill node does the same way on ROS 2: the DDS context (ROS_DOMAIN_ID, and
+//! ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST keeping DDS on this machine), the node with its
+//! declared parameters and the parameter services, QoS profiles, time stamps and rosout.
+
+use crate::params::Values;
+use reskill_msgs::builtin_interfaces::Time;
+use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::qos::{Durability, History, Reliability, WhenFull};
+use ros2_client::{
+    Context, Name, Node, NodeName, NodeOptions, ParameterValue, QosProfile, ros2::LogLevel,
+};
+use std::time::Duration;
+
+/// Reliable, volatile, the last `depth` samples: commands and state streams (rclpy's default).
+pub fn reliable(depth: usize) -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_millis(10)),
+        })
+        .history(History::KeepLast { depth })
+}
+
+/// Reliable and transient local, depth 1: latched facts (`/robot_description`).
+pub fn latched() -> QosProfile {
+    reliable(1).durability(Durability::TransientLocal)
+}
+
+/// ROS_DOMAIN_ID from the environment (0 when unset), checked.
+pub fn domain_id() -> anyhow::Result<u16> {
+    match std::env::var("ROS_DOMAIN_ID") {
+        Err(_) => Ok(0),
+        Ok(s) if s.trim().is_empty() => Ok(0),
+        Ok(s) => match s.trim().parse::<u16>() {
+            Ok(d) if d <= 232 => Ok(d),
+            _ => anyhow::bail!("ROS_DOMAIN_ID={s}: expected a domain id from 0 to 232"),
+        },
+    }
+}
+
+/// A DDS context on ROS_DOMAIN_ID; with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (as ROS 2
+/// nodes honour it) DDS stays on the loopback interface.
+pub fn context() -> anyhow::Result<Context> {
+    let mut builder = DomainParticipantBuilder::new(domain_id()?);
+    if std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").is_ok_and(|r| r == "LOCALHOST") {
+        builder = builder
+            .with_only_networks([std::net::Ipv4Addr::LOCALHOST])
+            .same_host_loopback(true);
+    }
+    let participant = builder
+        .build()
+        .map_err(|e| anyhow::anyhow!("DDS participant: {e}"))?;
+    Context::from_domain_participant(participant).map_err(|e| anyhow::anyhow!("ROS context: {e}"))
+}
+
+/// A node named `name` in the root namespace with `values` declared as its parameters (served
+/// to `ros2 param` and rclpy), refusing sets that `check` refuses.
+pub fn node(
+    context: &Context,
+    name: &str,
+    values: &Values,
+    check: fn(&str, &ParameterValue) -> Result<(), String>,
+) -> anyhow::Result<Node> {
+    let mut options = NodeOptions::new()
+        .enable_rosout(true)
+        .start_parameter_services(true)
+        .parameter_validator(Box::new(check));
+    for (k, v) in values {
+        options = options.declare_parameter(k, v.clone());
+    }
+    let node_name = NodeName::new("/", name).map_err(|e| anyhow::anyhow!("node name: {e:?}"))?;
+    context
+        .new_node(node_name, options)
+        .map_err(|e| anyhow::anyhow!("node {name}: {e:?}"))
+}
+
+/// Runs the node's spinner (discovery, parameter services) on a thread of its own.
+pub fn spin(node: &mut Node) -> anyhow::Result<()> {
+    let spinner = node
+        .spinner()
+        .map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
+    std::thread::Builder::new()
+        .name("ros-spinner".into())
+        .spawn(move || {
+            if let Err(e) = smol::block_on(spinner.spin()) {
+                log::error!("spinner stopped: {e:?}");
+            }
+        })?;
+    Ok(())
+}
+
+/// An absolute name from a parameter such as `/franka_gripper/grasp`.
+pub fn name(full: &str) -> anyhow::Result<Name> {
+    let (ns, base) = full.rsplit_once('/').unwrap_or(("", full));
+    let ns = if ns.is_empty() { "/" } else { ns };
+    Name::new(ns, base).map_err(|e| anyhow::anyhow!("ROS name {full}: {e:?}"))
+}
+
+/// A stamp of `nanos` nanoseconds.
+pub fn stamp(nanos: i64) -> Time {
+    Time::from_nanos(nanos)
+}
+
+/// Logs to rosout and to stderr.
+pub fn log(node: &Node, level: LogLevel, msg: &str) {
+    use ros2_client::RosoutRaw;
+    node.rosout_raw(
+        Time::now(),
+        level,
+        node.base_name(),
+        msg,
+        file!(),
+        "",
+        line!(),
+    );
+    eprintln!("[{}] {msg}", node.base_name());
+}
