@@ -163,11 +163,14 @@ impl FrankaRobot {
             let mut q = [0.0; 7];
             let mut found = 0;
             for (i, name) in self.joint_names.iter().enumerate() {
-                if let Some(k) = m.name.iter().position(|n| n == name) {
-                    if let Some(p) = m.position.get(k) {
-                        q[i] = *p;
-                        found += 1;
-                    }
+                if let Some(p) = m
+                    .name
+                    .iter()
+                    .position(|n| n == name)
+                    .and_then(|k| m.position.get(k))
+                {
+                    q[i] = *p;
+                    found += 1;
                 }
             }
             if found == 7 {

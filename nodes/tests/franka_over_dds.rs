@@ -114,11 +114,11 @@ impl Client {
                 .unwrap();
             let sent = Instant::now();
             while sent.elapsed() < Duration::from_secs(1) {
-                if let Ok(Some((rid, resp))) = self.reset.receive_response() {
-                    if rid == id {
-                        assert!(resp.success, "{}", resp.message);
-                        return resp.state.header.stamp.to_nanos();
-                    }
+                if let Ok(Some((rid, resp))) = self.reset.receive_response()
+                    && rid == id
+                {
+                    assert!(resp.success, "{}", resp.message);
+                    return resp.state.header.stamp.to_nanos();
                 }
                 std::thread::sleep(Duration::from_micros(50));
             }

@@ -322,10 +322,18 @@ mod tests {
     #[test]
     fn a_sphere_off_the_cylinders_end_is_left_alone() {
         let mut robot = urdf_rs::read_from_string(PANDA_URDF).unwrap();
-        let link = robot.links.iter_mut().find(|l| l.name == "panda_link1").unwrap();
+        let link = robot
+            .links
+            .iter_mut()
+            .find(|l| l.name == "panda_link1")
+            .unwrap();
         link.collision[1].origin.xyz[2] += 0.001;
         merge_capsules(&mut robot);
-        let link = robot.links.iter().find(|l| l.name == "panda_link1").unwrap();
+        let link = robot
+            .links
+            .iter()
+            .find(|l| l.name == "panda_link1")
+            .unwrap();
         assert_eq!(link.collision.len(), 3);
     }
 }

@@ -1,0 +1,29 @@
+//! std_msgs: the header of stamped messages, and `String`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::builtin_interfaces::Time;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    pub stamp: Time,
+    pub frame_id: String,
+}
+
+// `Time` has no `Default`.
+impl Default for Header {
+    fn default() -> Self {
+        Self {
+            stamp: Time::ZERO,
+            frame_id: String::new(),
+        }
+    }
+}
+
+/// std_msgs/String (named so as not to shadow `String`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StringMsg {
+    pub data: String,
+}
+
+crate::messages!("std_msgs": Header = "Header", StringMsg = "String");

@@ -1,0 +1,69 @@
+"""What the rclpy tests share: a reskill_sim process on a ROS domain of its own, and an rclpy
+node to talk to it. Each test module gets its own domain, so modules can run in parallel."""
+
+import os
+import pathlib
+import subprocess
+import time
+
+import pytest
+import rclpy
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+BIN = ROOT / "target" / "release"
+
+
+def wait_for(predicate, timeout=20.0, what="condition", spin=None):
+    """Spins `spin` (an rclpy node) until `predicate()` holds; fails naming `what`."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if spin is not None:
+            rclpy.spin_once(spin, timeout_sec=0.02)
+        else:
+            time.sleep(0.02)
+        value = predicate()
+        if value:
+            return value
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+class Sim:
+    """A reskill_sim process that is killed with its fixture."""
+
+    def __init__(self, domain, *args):
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="error",
+                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        self.proc = subprocess.Popen([str(BIN / "reskill_sim"), *args], env=env,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+
+def domain_for(module_name):
+    """A ROS domain per test module, apart from other users of this machine."""
+    return 100 + (sum(map(ord, module_name)) % 100)
+
+
+@pytest.fixture(scope="module")
+def ros_domain(request):
+    domain = domain_for(request.module.__name__)
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return domain
+
+
+@pytest.fixture(scope="module")
+def rcl(ros_domain):
+    rclpy.init()
+    node = rclpy.create_node("reskill_test_peer")
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown()

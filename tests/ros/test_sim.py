@@ -1,0 +1,279 @@
+"""reskill_sim from a real ROS 2 peer (rclpy, Jazzy, Fast DDS): the names, types, streams,
+services, actions and parameters a franka_ros2 user would use, and how bad input is refused."""
+
+import copy
+import math
+import subprocess
+import tempfile
+
+import pytest
+import rclpy
+from rclpy.action import ActionClient, get_action_names_and_types
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from builtin_interfaces.msg import Time
+from franka_msgs.action import Grasp, Homing, Move
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from rcl_interfaces.msg import Log, Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+from reskill_msgs.msg import WorldState
+from reskill_msgs.srv import ResetEpisode
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from conftest import Sim, wait_for
+
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@pytest.fixture(scope="module")
+def sim(ros_domain):
+    s = Sim(ros_domain)
+    yield s
+    assert s.stop() is not None
+
+
+class Inbox:
+    """The messages of one topic."""
+
+    def __init__(self, node, ty, name, qos=RELIABLE):
+        self.msgs = []
+        self.sub = node.create_subscription(ty, name, self.msgs.append, qos)
+
+
+def call(node, client, request, timeout=20.0):
+    assert client.wait_for_service(timeout_sec=timeout), f"{client.srv_name} not served"
+    future = client.call_async(request)
+    wait_for(future.done, timeout, f"answer from {client.srv_name}", spin=node)
+    return future.result()
+
+
+def stamp_s(t):
+    return t.sec + t.nanosec * 1e-9
+
+
+def test_graph_has_the_node_and_every_name_with_its_type(rcl, sim):
+    wait_for(lambda: "reskill_sim" in rcl.get_node_names(), what="node reskill_sim", spin=rcl)
+    expected_topics = {
+        "/franka/joint_states": "sensor_msgs/msg/JointState",
+        "/franka_robot_state_broadcaster/current_pose": "geometry_msgs/msg/PoseStamped",
+        "/franka_gripper/joint_states": "sensor_msgs/msg/JointState",
+        "/cartesian_impedance_example_controller/equilibrium_pose": "geometry_msgs/msg/PoseStamped",
+        "/clock": "rosgraph_msgs/msg/Clock",
+        "/robot_description": "std_msgs/msg/String",
+        "/reskill/perception/handle_pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
+        "/reskill/sim/world_state": "reskill_msgs/msg/WorldState",
+    }
+
+    def topics():
+        pubs = dict(rcl.get_publisher_names_and_types_by_node("reskill_sim", "/"))
+        subs = dict(rcl.get_subscriber_names_and_types_by_node("reskill_sim", "/"))
+        both = {**pubs, **subs}
+        return all(expected_topics[t] in both.get(t, []) for t in expected_topics) and both
+
+    found = wait_for(topics, what="the sim's topics", spin=rcl)
+    assert "/cartesian_impedance_example_controller/equilibrium_pose" in dict(
+        rcl.get_subscriber_names_and_types_by_node("reskill_sim", "/")), found
+    services = dict(wait_for(lambda: rcl.get_service_names_and_types_by_node("reskill_sim", "/"),
+                             what="services", spin=rcl))
+    assert services["/reskill/sim/reset"] == ["reskill_msgs/srv/ResetEpisode"]
+    assert services["/franka_gripper/stop"] == ["std_srvs/srv/Trigger"]
+    assert "rcl_interfaces/srv/GetParameters" in services["/reskill_sim/get_parameters"]
+    actions = dict(wait_for(lambda: len(get_action_names_and_types(rcl)) >= 3 and
+                            get_action_names_and_types(rcl), what="actions", spin=rcl))
+    assert actions["/franka_gripper/grasp"] == ["franka_msgs/action/Grasp"]
+    assert actions["/franka_gripper/move"] == ["franka_msgs/action/Move"]
+    assert actions["/franka_gripper/homing"] == ["franka_msgs/action/Homing"]
+
+
+def test_joint_states_come_in_sim_time_at_the_physics_rate(rcl, sim):
+    joints = Inbox(rcl, JointState, "/franka/joint_states")
+    clock = Inbox(rcl, Clock, "/clock")
+    wait_for(lambda: len(joints.msgs) > 150 and clock.msgs, what="joint states", spin=rcl)
+    names = joints.msgs[-1].name
+    assert names == [f"panda_joint{i}" for i in range(1, 8)]
+    stamps = [stamp_s(m.header.stamp) for m in joints.msgs[-100:]]
+    steps = [b - a for a, b in zip(stamps, stamps[1:])]
+    # 100 Hz physics, 10 ms apart in sim time, none lost.
+    assert all(abs(s - 0.01) < 1e-6 for s in steps), steps
+    assert abs(stamp_s(clock.msgs[-1].clock) - stamps[-1]) < 0.5
+    rcl.destroy_subscription(joints.sub)
+    rcl.destroy_subscription(clock.sub)
+
+
+def test_robot_description_is_latched_and_parses_in_urdfdom(rcl, sim):
+    desc = Inbox(rcl, String, "/robot_description", LATCHED)
+    wait_for(lambda: desc.msgs, what="/robot_description", spin=rcl)
+    urdf = desc.msgs[0].data
+    assert "panda_link0" in urdf and "panda_hand_tcp" in urdf
+    with tempfile.NamedTemporaryFile("w", suffix=".urdf") as f:
+        f.write(urdf)
+        f.flush()
+        out = subprocess.run(["check_urdf", f.name], capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "Successfully Parsed XML" in out.stdout
+
+
+def test_reset_gives_the_episode_and_refuses_an_unknown_handle(rcl, sim):
+    reset = rcl.create_client(ResetEpisode, "/reskill/sim/reset")
+    a = call(rcl, reset, ResetEpisode.Request(seed=3, episode=7, handle="", sigma=0.02))
+    assert a.success, a.message
+    assert list(a.state.names)[:2] == ["q1", "q2"] and len(a.state.state) == 18
+    assert (a.state.seed, a.state.episode, a.state.handle) == (3, 7, "lever1")
+    assert not a.state.door_open
+    b = call(rcl, reset, ResetEpisode.Request(seed=3, episode=7, handle="lever1", sigma=0.02))
+    handle = slice(11, 14)
+    assert list(b.state.state)[handle] == list(a.state.state)[handle]
+    c = call(rcl, reset, ResetEpisode.Request(seed=3, episode=8, handle="", sigma=0.02))
+    assert list(c.state.state)[handle] != list(a.state.state)[handle]
+    bad = call(rcl, reset, ResetEpisode.Request(seed=1, episode=0, handle="doorknob", sigma=0.02))
+    assert not bad.success and "unknown handle `doorknob`" in bad.message, bad.message
+    nan = call(rcl, reset, ResetEpisode.Request(seed=1, episode=0, handle="", sigma=math.nan))
+    assert not nan.success and "sigma" in nan.message
+    rcl.destroy_client(reset)
+
+
+def run_goal(rcl, client, goal, timeout=20.0):
+    assert client.wait_for_server(timeout_sec=timeout), "gripper action not served"
+    feedback = []
+    sent = client.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback))
+    wait_for(sent.done, timeout, "goal response", spin=rcl)
+    handle = sent.result()
+    if not handle.accepted:
+        return None, feedback
+    result = handle.get_result_async()
+    wait_for(result.done, timeout, "goal result", spin=rcl)
+    return result.result().result, feedback
+
+
+def test_gripper_actions_give_feedback_and_results(rcl, sim):
+    move = ActionClient(rcl, Move, "/franka_gripper/move")
+    result, feedback = run_goal(rcl, move, Move.Goal(width=0.03, speed=0.1))
+    assert result.success, result.error
+    assert feedback and all(0.0 <= f.current_width <= 0.081 for f in feedback)
+    assert abs(feedback[-1].current_width - 0.03) < 0.003
+    homing = ActionClient(rcl, Homing, "/franka_gripper/homing")
+    result, feedback = run_goal(rcl, homing, Homing.Goal())
+    assert result.success and abs(feedback[-1].current_width - 0.08) < 0.003
+    grasp = ActionClient(rcl, Grasp, "/franka_gripper/grasp")
+    goal = Grasp.Goal(width=0.0, speed=0.1, force=30.0)
+    goal.epsilon.inner, goal.epsilon.outer = 0.005, 0.005
+    result, feedback = run_goal(rcl, grasp, goal)
+    # Nothing between the fingers: they close to zero width, within the epsilon of 0.
+    assert result.success, result.error
+    # Out of the hand's range: rejected.
+    rejected, _ = run_goal(rcl, grasp, Grasp.Goal(width=0.02, speed=0.1, force=500.0))
+    assert rejected is None
+    rejected, _ = run_goal(rcl, move, Move.Goal(width=0.2, speed=0.1))
+    assert rejected is None
+    stop = rcl.create_client(Trigger, "/franka_gripper/stop")
+    assert call(rcl, stop, Trigger.Request()).success
+    for c in (move, homing, grasp):
+        c.destroy()
+
+
+def latest_pose(rcl, inbox):
+    n = len(inbox.msgs)
+    wait_for(lambda: len(inbox.msgs) > n, what="current pose", spin=rcl)
+    return inbox.msgs[-1].pose
+
+
+def test_the_tcp_settles_on_a_published_equilibrium_pose(rcl, sim):
+    pose = Inbox(rcl, PoseStamped, "/franka_robot_state_broadcaster/current_pose")
+    log = Inbox(rcl, Log, "/rosout", QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                               durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    pub = rcl.create_publisher(PoseStamped, "/cartesian_impedance_example_controller/equilibrium_pose", RELIABLE)
+    wait_for(lambda: pub.get_subscription_count() > 0, what="the sim's subscription", spin=rcl)
+    start = latest_pose(rcl, pose)
+    target = PoseStamped()
+    target.header.frame_id = "panda_link0"
+    target.pose = copy.deepcopy(start)
+    target.pose.position.x += 0.04
+    target.pose.position.z -= 0.03
+    pub.publish(target)
+
+    def settled():
+        p = pose.msgs[-1].pose.position
+        err = math.dist((p.x, p.y, p.z), (target.pose.position.x, target.pose.position.y,
+                                          target.pose.position.z))
+        return err < 0.005
+    wait_for(settled, timeout=10, what="the TCP within 5 mm of the target", spin=rcl)
+    # NaN, outside the workspace, a jump across it: refused on rosout; the controller keeps
+    # the last good target and the arm stays on it.
+    desired = Inbox(rcl, PoseStamped, "/franka_robot_state_broadcaster/last_desired_pose")
+    here = latest_pose(rcl, pose)
+    for bad in [(math.nan, 0.0, 0.5), (3.0, 0.0, 0.5), (here.position.x, 0.5, here.position.z)]:
+        m = PoseStamped()
+        m.header.frame_id = "panda_link0"
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = bad
+        m.pose.orientation = here.orientation
+        pub.publish(m)
+    wait_for(lambda: sum("equilibrium pose refused" in m.msg for m in log.msgs) >= 3,
+             what="three refusals on /rosout", spin=rcl)
+    reasons = " ".join(m.msg for m in log.msgs)
+    assert "not finite" in reasons and "workspace" in reasons and "in steps of" in reasons
+    n = len(desired.msgs)
+    wait_for(lambda: len(desired.msgs) > n + 20, what="desired poses", spin=rcl)
+    d = desired.msgs[-1].pose.position
+    assert (d.x, d.y, d.z) == (target.pose.position.x, target.pose.position.y,
+                               target.pose.position.z)
+    assert settled()
+    rcl.destroy_publisher(pub)
+
+
+def test_parameters_get_set_and_refuse(rcl, sim):
+    get = rcl.create_client(GetParameters, "/reskill_sim/get_parameters")
+    got = call(rcl, get, GetParameters.Request(names=["real_time_factor", "arm_id"]))
+    assert got.values[0].double_value == 1.0
+    assert got.values[1].string_value == "panda"
+    names = call(rcl, rcl.create_client(ListParameters, "/reskill_sim/list_parameters"),
+                 ListParameters.Request()).result.names
+    assert "equilibrium_pose_topic" in names and "use_sim_time" in names
+    setp = rcl.create_client(SetParameters, "/reskill_sim/set_parameters")
+
+    def param(name, **value):
+        return Parameter(name=name, value=ParameterValue(**value))
+
+    r = call(rcl, setp, SetParameters.Request(parameters=[
+        param("real_time_factor", type=ParameterType.PARAMETER_DOUBLE, double_value=2.0),
+        param("real_time_factor", type=ParameterType.PARAMETER_DOUBLE, double_value=-1.0),
+        param("arm_id", type=ParameterType.PARAMETER_STRING, string_value="fr3"),
+    ]))
+    assert r.results[0].successful
+    assert not r.results[1].successful and ">= 0" in r.results[1].reason
+    assert not r.results[2].successful and "restart" in r.results[2].reason
+    got = call(rcl, get, GetParameters.Request(names=["real_time_factor"]))
+    assert got.values[0].double_value == 2.0
+    call(rcl, setp, SetParameters.Request(parameters=[
+        param("real_time_factor", type=ParameterType.PARAMETER_DOUBLE, double_value=1.0)]))
+
+
+def test_world_state_and_perception_decode(rcl, sim):
+    truth = Inbox(rcl, WorldState, "/reskill/sim/world_state")
+    seen = Inbox(rcl, PoseWithCovarianceStamped, "/reskill/perception/handle_pose")
+    wait_for(lambda: truth.msgs and seen.msgs, what="world state and perception", spin=rcl)
+    w = truth.msgs[-1]
+    assert list(w.names) == ["q1", "q2", "q3", "q4", "q5", "q6", "q7", "gripper", "tcp_x",
+                             "tcp_y", "tcp_z", "handle_x", "handle_y", "handle_z", "handle_angle",
+                             "hinge_angle", "door_yaw", "tcp_roll"]
+    assert all(math.isfinite(x) for x in w.state)
+    assert 0.5 < w.state[11] < 0.75 and 0.7 < w.state[13] < 0.9
+    h = seen.msgs[-1]
+    assert h.header.frame_id == "panda_link0"
+    assert abs(h.pose.covariance[0] - 0.02 ** 2) < 1e-12
+    assert math.dist((h.pose.pose.position.x, h.pose.pose.position.y, h.pose.pose.position.z),
+                     tuple(w.state[11:14])) < 0.15
+
+
+def test_a_malformed_params_file_is_refused_naming_it(ros_domain, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("reskill_sim:\n  ros__parameters:\n    real_time_factor: fast\n")
+    s = Sim(ros_domain + 50, "--params", str(bad))
+    code = s.proc.wait(timeout=20)
+    err = s.proc.stderr.read()
+    assert code == 2 and "real_time_factor" in err and "bad.yaml" in err, err
+    assert "panicked" not in err
