@@ -2,8 +2,10 @@
 //! services and actions with ros2-client. `reskill_sim` stands in for the Panda behind
 //! franka_ros2's names; [`franka::FrankaRobot`] drives any arm behind those names.
 
+pub mod episodes;
 pub mod franka;
 pub mod gripper;
 pub mod params;
+pub mod process;
 pub mod ros;
 pub mod sim;

@@ -1,9 +1,12 @@
 """What the rclpy tests share: a reskill_sim process on a ROS domain of its own, and an rclpy
 node to talk to it. Each test module gets its own domain, so modules can run in parallel."""
 
+import ctypes
 import os
 import pathlib
+import signal
 import subprocess
+import sys
 import time
 
 import pytest
@@ -27,14 +30,30 @@ def wait_for(predicate, timeout=20.0, what="condition", spin=None):
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
+def die_with_parent():
+    """In the child: be killed when the test process dies, so no process outlives its test."""
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+def start(argv, domain, **kw):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="error",
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    return subprocess.Popen(argv, env=env, preexec_fn=die_with_parent, text=True, **kw)
+
+
+def python(script, domain):
+    """Runs `script` in another rclpy process on `domain`."""
+    return start([sys.executable, "-c", script], domain, stdout=subprocess.PIPE,
+                 stderr=subprocess.PIPE)
+
+
 class Sim:
     """A reskill_sim process that is killed with its fixture."""
 
     def __init__(self, domain, *args):
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="error",
-                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-        self.proc = subprocess.Popen([str(BIN / "reskill_sim"), *args], env=env,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.proc = start([str(BIN / "reskill_sim"), *args], domain,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
     def stop(self):
         if self.proc.poll() is None:

@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from conftest import Sim, wait_for
+from conftest import ROOT, Sim, python, wait_for
 
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -32,7 +32,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 @pytest.fixture(scope="module")
 def sim(ros_domain):
-    s = Sim(ros_domain)
+    s = Sim(ros_domain, "--params", str(ROOT / "config" / "sim.yaml"))
     yield s
     assert s.stop() is not None
 
@@ -277,3 +277,39 @@ def test_a_malformed_params_file_is_refused_naming_it(ros_domain, tmp_path):
     err = s.proc.stderr.read()
     assert code == 2 and "real_time_factor" in err and "bad.yaml" in err, err
     assert "panicked" not in err
+
+
+VANISHING_CLIENT = """
+import rclpy, time
+from rclpy.action import ActionClient
+from franka_msgs.action import Move
+from sensor_msgs.msg import JointState
+rclpy.init()
+n = rclpy.create_node("vanishing_client")
+n.create_subscription(JointState, "/franka/joint_states", lambda m: None, 10)
+c = ActionClient(n, Move, "/franka_gripper/move")
+c.wait_for_server(timeout_sec=20)
+f = c.send_goal_async(Move.Goal(width=0.0, speed=0.01))
+while not f.done():
+    rclpy.spin_once(n, timeout_sec=0.05)
+print("accepted" if f.result().accepted else "rejected", flush=True)
+time.sleep(30)
+"""
+
+
+def test_a_client_vanishing_mid_goal_is_survived(rcl, sim, ros_domain):
+    move = ActionClient(rcl, Move, "/franka_gripper/move")
+    assert move.wait_for_server(timeout_sec=20)
+    result, _ = run_goal(rcl, move, Move.Goal(width=0.08, speed=0.1))
+    assert result.success
+    client = python(VANISHING_CLIENT, ros_domain)
+    assert client.stdout.readline().strip() == "accepted"
+    client.kill()
+    client.wait()
+    # The sim goes on: its goal ran on, the stream flows, and the next client is served.
+    joints = Inbox(rcl, JointState, "/franka/joint_states")
+    wait_for(lambda: len(joints.msgs) > 20, what="joint states after the kill", spin=rcl)
+    result, feedback = run_goal(rcl, move, Move.Goal(width=0.05, speed=0.1))
+    assert result.success and abs(feedback[-1].current_width - 0.05) < 0.003
+    assert sim.proc.poll() is None
+    move.destroy()
