@@ -100,17 +100,9 @@ pub fn stamp(nanos: i64) -> Time {
     Time::from_nanos(nanos)
 }
 
-/// Logs to rosout and to stderr.
-pub fn log(node: &Node, level: LogLevel, msg: &str) {
+/// Logs to rosout (stamped `stamp`) and to stderr.
+pub fn log(node: &Node, stamp: Time, level: LogLevel, msg: &str) {
     use ros2_client::RosoutRaw;
-    node.rosout_raw(
-        Time::now(),
-        level,
-        node.base_name(),
-        msg,
-        file!(),
-        "",
-        line!(),
-    );
+    node.rosout_raw(stamp, level, node.base_name(), msg, file!(), "", line!());
     eprintln!("[{}] {msg}", node.base_name());
 }

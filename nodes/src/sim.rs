@@ -15,6 +15,7 @@ use reskill::estimator::SimulatedEstimator;
 use reskill::hardware::Robot;
 use reskill::sim::{Sim, panda::PANDA_URDF};
 use reskill::world;
+use reskill_msgs::builtin_interfaces::Time;
 use reskill_msgs::franka_msgs::{Grasp, Homing, Move};
 use reskill_msgs::geometry_msgs::{
     Point, Pose, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped,
@@ -338,8 +339,7 @@ impl SimNode {
         me.publish_state();
         me.perceive();
         RUNNING.store(true, Ordering::Relaxed);
-        ros::log(
-            &me.node,
+        me.log(
             LogLevel::Info,
             &format!(
                 "simulating a {arm} at the {} door (handle {}, sigma {} m), real_time_factor {}",
@@ -363,6 +363,16 @@ impl SimNode {
         }
     }
 
+    /// Logs to rosout, stamped in sim time when the node uses it (`use_sim_time`), as every
+    /// other stamp of this node is.
+    fn log(&self, level: LogLevel, msg: &str) {
+        let stamp = match self.node.get_parameter("use_sim_time") {
+            Some(ParameterValue::Boolean(true)) => ros::stamp(self.now_ns()),
+            _ => Time::now(),
+        };
+        ros::log(&self.node, stamp, level, msg);
+    }
+
     fn now_ns(&self) -> i64 {
         self.episode.start_ns + self.steps * self.dt_ns
     }
@@ -382,7 +392,7 @@ impl SimNode {
                 self.step();
             }
         }
-        ros::log(&self.node, LogLevel::Info, "stopping");
+        self.log(LogLevel::Info, "stopping");
         Ok(())
     }
 
@@ -573,11 +583,7 @@ impl SimNode {
 
     fn command(&mut self, cmd: PoseStamped) {
         match self.refusal(&cmd) {
-            Some(why) => ros::log(
-                &self.node,
-                LogLevel::Warn,
-                &format!("equilibrium pose refused: {why}"),
-            ),
+            Some(why) => self.log(LogLevel::Warn, &format!("equilibrium pose refused: {why}")),
             None => {
                 let o = &cmd.pose.orientation;
                 let p = &cmd.pose.position;
@@ -647,11 +653,7 @@ impl SimNode {
             req.sigma
         };
         let refuse = |message: String, me: &Self| {
-            ros::log(
-                &me.node,
-                LogLevel::Warn,
-                &format!("reset refused: {message}"),
-            );
+            me.log(LogLevel::Warn, &format!("reset refused: {message}"));
             ResetEpisodeResponse {
                 success: false,
                 message,
@@ -714,11 +716,7 @@ impl SimNode {
                 Kind::Homing => me.homing.respond(req, ok, stamp),
             };
             if let Some(why) = gripper::refusal(&command) {
-                ros::log(
-                    &self.node,
-                    LogLevel::Warn,
-                    &format!("gripper goal refused: {why}"),
-                );
+                self.log(LogLevel::Warn, &format!("gripper goal refused: {why}"));
                 server_respond(self, false);
                 continue;
             }

@@ -165,9 +165,12 @@ def test_gripper_actions_give_feedback_and_results(rcl, sim):
     result, feedback = run_goal(rcl, grasp, goal)
     # Nothing between the fingers: they close to zero width, within the epsilon of 0.
     assert result.success, result.error
-    # Out of the hand's range: rejected.
+    # Out of the hand's range: rejected, the reason on rosout.
+    log = Inbox(rcl, Log, "/rosout")
     rejected, _ = run_goal(rcl, grasp, Grasp.Goal(width=0.02, speed=0.1, force=500.0))
     assert rejected is None
+    wait_for(lambda: any("gripper goal refused: force" in m.msg for m in log.msgs),
+             what="the refusal on /rosout", spin=rcl)
     rejected, _ = run_goal(rcl, move, Move.Goal(width=0.2, speed=0.1))
     assert rejected is None
     stop = rcl.create_client(Trigger, "/franka_gripper/stop")
@@ -202,8 +205,13 @@ def test_the_tcp_settles_on_a_published_equilibrium_pose(rcl, sim):
                                           target.pose.position.z))
         return err < 0.005
     wait_for(settled, timeout=10, what="the TCP within 5 mm of the target", spin=rcl)
-    # NaN, outside the workspace, a jump across it: refused on rosout; the controller keeps
-    # the last good target and the arm stays on it.
+    # NaN, outside the workspace, a jump across it: refused on rosout (stamped in sim time,
+    # since the node is told to use it); the controller keeps the last good target and the arm
+    # stays on it.
+    setp = rcl.create_client(SetParameters, "/reskill_sim/set_parameters")
+    on = Parameter(name="use_sim_time", value=ParameterValue(type=ParameterType.PARAMETER_BOOL,
+                                                             bool_value=True))
+    assert call(rcl, setp, SetParameters.Request(parameters=[on])).results[0].successful
     desired = Inbox(rcl, PoseStamped, "/franka_robot_state_broadcaster/last_desired_pose")
     here = latest_pose(rcl, pose)
     for bad in [(math.nan, 0.0, 0.5), (3.0, 0.0, 0.5), (here.position.x, 0.5, here.position.z)]:
@@ -214,8 +222,11 @@ def test_the_tcp_settles_on_a_published_equilibrium_pose(rcl, sim):
         pub.publish(m)
     wait_for(lambda: sum("equilibrium pose refused" in m.msg for m in log.msgs) >= 3,
              what="three refusals on /rosout", spin=rcl)
-    reasons = " ".join(m.msg for m in log.msgs)
+    refusals = [m for m in log.msgs if "equilibrium pose refused" in m.msg]
+    reasons = " ".join(m.msg for m in refusals)
     assert "not finite" in reasons and "workspace" in reasons and "in steps of" in reasons
+    # Sim time started at 0 with this node; wall time is decades of seconds past that.
+    assert all(stamp_s(m.stamp) < 1e6 for m in refusals)
     n = len(desired.msgs)
     wait_for(lambda: len(desired.msgs) > n + 20, what="desired poses", spin=rcl)
     d = desired.msgs[-1].pose.position
