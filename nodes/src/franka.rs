@@ -14,6 +14,7 @@ use reskill_msgs::sensor_msgs::JointState;
 use reskill_msgs::std_msgs::Header;
 use reskill_msgs::{RosAction, RosType};
 use ros2_client::action::{ActionClient, ActionClientQosPolicies};
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::{Node, Publisher, ServiceMapping, Subscription};
 use std::time::{Duration, Instant};
 
@@ -70,6 +71,9 @@ pub struct FrankaRobot {
     /// How long without state before the link counts as lost.
     timeout: Duration,
     error: Option<String>,
+    /// Wakes the waits when state arrives.
+    poll: Poll,
+    events: Events,
 }
 
 fn sub<M: 'static>(
@@ -109,7 +113,14 @@ impl FrankaRobot {
             &format!("{}/joint_states", names.gripper),
             JointState::type_name(),
         )?;
-        let gripper_states = sub(node, &gs)?;
+        let mut gripper_states = sub(node, &gs)?;
+        let mut joint_states = joint_states;
+        let mut current_pose = current_pose;
+        let poll = Poll::new()?;
+        let registry = poll.registry();
+        registry.register(&mut joint_states, Token(0), Interest::READABLE)?;
+        registry.register(&mut current_pose, Token(1), Interest::READABLE)?;
+        registry.register(&mut gripper_states, Token(2), Interest::READABLE)?;
         let action = |name: &str| ros::name(&format!("{}/{name}", names.gripper));
         let grasp = node
             .create_action_client(
@@ -149,6 +160,8 @@ impl FrankaRobot {
             period_ns: 20_000_000,
             timeout: Duration::from_secs(5),
             error: None,
+            poll,
+            events: Events::with_capacity(8),
         })
     }
 
@@ -211,7 +224,10 @@ impl FrankaRobot {
                     self.width_ns as f64 * 1e-9
                 )));
             }
-            std::thread::sleep(Duration::from_micros(20));
+            // A wake-up can be missed between a drain and the wait: never sleep long on one.
+            let _ = self
+                .poll
+                .poll(&mut self.events, Some(Duration::from_millis(2)));
         }
     }
 

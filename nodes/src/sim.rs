@@ -525,15 +525,10 @@ impl SimNode {
     fn perceive(&mut self) {
         let estimator = SimulatedEstimator::new(self.episode.sigma);
         let p = estimator.estimate(&self.sim.handle_position(), &mut self.episode.rng);
-        let mut pose = to_pose(&Isometry3::from_parts(
+        let pose = to_pose(&Isometry3::from_parts(
             Translation3::from(p),
             self.sim.door_frame().rotation,
         ));
-        pose.position = Point {
-            x: p.x,
-            y: p.y,
-            z: p.z,
-        };
         let var = self.episode.sigma.powi(2);
         let mut covariance = [0.0; 36];
         for i in 0..3 {
