@@ -241,6 +241,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 bar.set_position(log.query as u64 + 1);
                 bar.set_message(format!("VoF {:.3}", log.vof));
                 timing.push(wall);
+                std::ops::ControlFlow::Continue(())
             });
             bar.finish_and_clear();
             let state = state?;

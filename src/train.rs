@@ -21,6 +21,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -245,6 +246,11 @@ pub enum TrainError {
         "discovery found {0} failures; clustering needs at least 2 (run more discovery episodes)"
     )]
     TooFewFailures(usize),
+    #[error(
+        "stopped after {queries} queries; {} keeps them (resume to continue)",
+        checkpoint.display()
+    )]
+    Stopped { queries: usize, checkpoint: PathBuf },
     #[error("{0}")]
     Resume(String),
 }
@@ -551,13 +557,15 @@ pub fn checkpoint_path(out: &Path) -> PathBuf {
 
 /// Trains to the budget, checkpointing after every query, and writes the model to `out`.
 /// With `resume`, continues from `out`'s checkpoint when there is one, or returns the finished
-/// model at `out` (either must have been made with the same configuration). `on_round` sees each round and its wall time.
+/// model at `out` (either must have been made with the same configuration). `on_round` sees each
+/// round and its wall time, and may stop the run there: the checkpoint keeps every completed
+/// query, and the run ends with `TrainError::Stopped`.
 pub fn train(
     task: &Task,
     cfg: &TrainConfig,
     out: &Path,
     resume: bool,
-    on_round: &mut dyn FnMut(&RoundLog, f64),
+    on_round: &mut dyn FnMut(&RoundLog, f64) -> ControlFlow<()>,
 ) -> Result<TrainingState, TrainError> {
     let ckpt = checkpoint_path(out);
     // What `--resume` continues from must have been made with this configuration.
@@ -588,7 +596,12 @@ pub fn train(
             break;
         };
         model::save_state(&state, false, &ckpt)?;
-        on_round(&log, t0.elapsed().as_secs_f64());
+        if on_round(&log, t0.elapsed().as_secs_f64()).is_break() {
+            return Err(TrainError::Stopped {
+                queries: state.allocation.queries(),
+                checkpoint: ckpt,
+            });
+        }
     }
     model::save_state(&state, true, out)?;
     // The model is safely in place; the checkpoint has served its purpose.
