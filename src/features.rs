@@ -22,6 +22,11 @@ pub const NAMES: [&str; DIM] = [
     "tcp_roll",
 ];
 
+/// Where the TCP's offset from the handle (3-D), the finger opening and the TCP's roll sit.
+pub const TCP_OFFSET: usize = 0;
+pub const GRIPPER: usize = 3;
+pub const TCP_ROLL: usize = 6;
+
 /// Smallest spread each feature is scaled by: below the resolution of the simulation's contacts
 /// and of perception, differences carry no information (5 mm, 2 mm of finger opening, 0.02 rad).
 pub const RESOLUTION: [f64; DIM] = [0.005, 0.005, 0.005, 0.002, 0.02, 0.02, 0.02];
@@ -105,6 +110,16 @@ impl Standardizer {
         )
     }
 
+    /// The inverse of [`Standardizer::apply`].
+    pub fn invert(&self, z: &DVector<f64>) -> DVector<f64> {
+        DVector::from_iterator(
+            z.len(),
+            z.iter()
+                .enumerate()
+                .map(|(k, v)| self.mean[k] + v * self.scale[k]),
+        )
+    }
+
     /// Whether the fitted values are usable (finite, positive scales, matching lengths).
     pub fn is_valid(&self, dim: usize) -> bool {
         self.mean.len() == dim
@@ -143,6 +158,7 @@ mod tests {
         let mean: f64 = z.iter().map(|x| x[0]).sum::<f64>() / 10.0;
         let var: f64 = z.iter().map(|x| x[0] * x[0]).sum::<f64>() / 10.0;
         assert!(mean.abs() < 1e-12 && (var - 1.0).abs() < 1e-12);
+        assert!((st.invert(&z[7]) - &data[7]).norm() < 1e-12);
         assert_eq!(
             st.scale[1], 0.5,
             "a constant dimension is scaled by its resolution"

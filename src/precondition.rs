@@ -97,10 +97,23 @@ impl Precondition {
 
     /// rho(s) = P(+ | s).
     pub fn probability(&self, s: &WorldState) -> f64 {
-        let x = self.standardizer.apply(&features(s));
-        let lp = self.positive.log_pdf(&x) + self.log_prior_ratio;
-        let ln = self.negative.log_pdf(&x);
+        self.probability_standardized(&self.standardizer.apply(&features(s)))
+    }
+
+    fn probability_standardized(&self, x: &DVector<f64>) -> f64 {
+        let lp = self.positive.log_pdf(x) + self.log_prior_ratio;
+        let ln = self.negative.log_pdf(x);
         (lp - log_sum_exp(&[lp, ln])).exp()
+    }
+
+    /// The features (see [`features`]) of a state drawn from D+ where rho holds: the first of
+    /// `tries` draws that lands there, else D+'s mean (the tails of D+ reach into D-).
+    pub fn draw_where_it_holds<R: Rng + ?Sized>(&self, tries: usize, rng: &mut R) -> DVector<f64> {
+        let z = (0..tries)
+            .map(|_| self.positive.sample(rng))
+            .find(|z| self.probability_standardized(z) >= HOLDS_AT)
+            .unwrap_or_else(|| self.positive.mean().clone());
+        self.standardizer.invert(&z)
     }
 
     pub fn holds(&self, s: &WorldState) -> bool {

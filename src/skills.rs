@@ -21,6 +21,9 @@ pub const RECOVERY_DIM: usize = 7 * RECOVERY_WAYPOINTS;
 /// Control period of the waypoint interpolation (s).
 const CONTROL_PERIOD: f64 = 0.02;
 
+/// A finger opening below this is a closed gripper (open is 0.08 m).
+pub const CLOSED_BELOW: f64 = 0.07;
+
 /// One waypoint: a TCP pose in the skill's frame and the gripper state.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Waypoint {
@@ -48,6 +51,8 @@ pub enum Frame {
     Handle,
     /// The TCP pose at the start of the skill.
     StartTcp,
+    /// The robot base frame.
+    Base,
 }
 
 /// A skill: a name and waypoints in a frame.
@@ -241,9 +246,10 @@ pub fn execute<R: Robot + ?Sized>(
     let frame = match skill.frame {
         Frame::Handle => *handle_frame,
         Frame::StartTcp => start,
+        Frame::Base => Isometry3::identity(),
     };
     let mut from = start;
-    let mut closed = robot.gripper_width() < 0.07;
+    let mut closed = robot.gripper_width() < CLOSED_BELOW;
     let steps = ((timing.move_time / CONTROL_PERIOD).round() as usize).max(1);
     for w in &skill.waypoints {
         let to = frame * w.pose;
