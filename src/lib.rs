@@ -12,6 +12,7 @@ pub mod features;
 pub mod gaussian;
 pub mod gmm;
 pub mod graph;
+pub mod heuristics;
 pub mod hardware;
 pub mod kinematics;
 pub mod model;

@@ -1,15 +1,17 @@
 //! The door task as the learning stack sees it: a scene, the nominal skills and a handle, and the
 //! moves the strategies are made of (perceive the handle, run a nominal skill on an estimate,
-//! run a recovery).
+//! run a learned recovery or one of the paper's hand-engineered ones).
 
 use crate::config::{HandleVariant, SceneConfig};
 use crate::episode::sample_placement;
 use crate::estimator::{SimulatedEstimator, handle_frame};
 use crate::hardware::Robot;
+use crate::precondition::Precondition;
 use crate::sim::{Sim, SimError};
-use crate::skills::{self, RECOVERY_DIM, Skill, SkillSet};
+use crate::skills::{self, RECOVERY_DIM, Skill, SkillSet, Waypoint};
 use crate::world::{self, WorldState};
-use nalgebra::{Isometry3, Vector3};
+use crate::{heuristics, kinematics};
+use nalgebra::{Isometry3, Translation3, Vector3};
 use rand::Rng;
 
 /// Everything needed to set up and act in an episode.
@@ -25,6 +27,15 @@ pub struct Task {
 pub struct Belief {
     pub state: WorldState,
     pub frame: Isometry3<f64>,
+}
+
+impl Belief {
+    /// The handle frame where the handle is believed to be now (the frame the state's features
+    /// are measured in), rather than at rest.
+    pub fn current_handle_frame(&self) -> Isometry3<f64> {
+        let handle = Vector3::from(self.state.handle());
+        Isometry3::from_parts(Translation3::from(handle), self.frame.rotation)
+    }
 }
 
 impl Task {
@@ -72,16 +83,51 @@ impl Task {
         );
     }
 
-    /// Runs a recovery skill with parameters `theta` from the current TCP pose.
-    pub fn run_recovery(&self, sim: &mut Sim, theta: &[f64; RECOVERY_DIM]) {
-        let skill = Skill::recovery("recovery", theta);
+    /// Runs a skill that does not refer to the handle.
+    fn run_unanchored(&self, sim: &mut Sim, skill: &Skill) {
         let _ = skills::execute(
             sim,
-            &skill,
+            skill,
             &Isometry3::identity(),
             &self.skills.timing,
             &self.scene.gripper,
         );
+    }
+
+    /// Runs a recovery skill with parameters `theta` from the current TCP pose.
+    pub fn run_recovery(&self, sim: &mut Sim, theta: &[f64; RECOVERY_DIM]) {
+        self.run_unanchored(sim, &Skill::recovery("recovery", theta));
+    }
+
+    /// The TCP pose every episode starts from.
+    pub fn start_pose(&self) -> Isometry3<f64> {
+        kinematics::tcp_pose(&self.scene.start_joints)
+    }
+
+    /// recover-to-start: opens the gripper and moves straight back to the start pose.
+    pub fn recover_to_start(&self, sim: &mut Sim) {
+        let skill = heuristics::to_start(&sim.tcp_pose(), sim.gripper_width(), &self.start_pose());
+        self.run_unanchored(sim, &skill);
+    }
+
+    /// recover-to-prev: moves straight to a state drawn from `rho` (the failed skill's
+    /// precondition) in the believed handle's frame. Returns the target (base frame).
+    pub fn recover_to_precondition<R: Rng + ?Sized>(
+        &self,
+        sim: &mut Sim,
+        rho: &Precondition,
+        belief: &Belief,
+        rng: &mut R,
+    ) -> Waypoint {
+        let (skill, target) = heuristics::to_precondition(
+            rho,
+            &belief.current_handle_frame(),
+            &sim.tcp_pose(),
+            sim.gripper_width(),
+            rng,
+        );
+        self.run_unanchored(sim, &skill);
+        target
     }
 
     /// Moves the TCP by `offset` (in its own frame) before anything else happens: used to vary
