@@ -179,7 +179,7 @@ pub fn run_open_loop(
 }
 
 /// The failure seen right after the nominal skill `skill`, if any.
-fn stage_failure(sim: &Sim, skill: &str) -> Option<FailureKind> {
+pub fn stage_failure(sim: &Sim, skill: &str) -> Option<FailureKind> {
     let door = &sim.scene().door;
     match skill {
         "ReachAndGraspHandle" => {

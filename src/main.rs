@@ -91,8 +91,10 @@ enum Command {
         #[command(flatten)]
         task: ConfigArgs,
     },
-    /// Evaluate a model with the paper's protocol for every strategy: learned recovery, retry,
-    /// recover-to-prev, recover-to-start, no-recovery, open-loop.
+    /// Evaluate a model with the paper's protocol for every strategy: learned recovery, the
+    /// paper's heuristics (retry, recover-to-prev, recover-to-start), the learned fixed-target
+    /// ablations (learned-to-prev, learned-to-start), no-recovery and open-loop; learned against
+    /// each other strategy paired by episode, and where each recovers.
     Evaluate {
         #[arg(long, value_name = "FILE")]
         model: PathBuf,
@@ -331,6 +333,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     result.handle, seeds, episodes
                 );
                 print!("{}", reskill::report::results_table(&result));
+                print!("\n{}", reskill::report::paired_table(&result));
+                print!("\n{}", reskill::report::recovery_tables(&result));
             }
         }
         Command::Report {
@@ -356,6 +360,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         ))
                     })?;
                 md.push_str(&reskill::report::results_table(&eval));
+                md.push('\n');
+                md.push_str(&reskill::report::paired_table(&eval));
+                md.push('\n');
+                md.push_str(&reskill::report::recovery_tables(&eval));
                 md.push('\n');
             }
             md.push_str(&reskill::report::comparison_table(&runs));

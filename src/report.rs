@@ -1,8 +1,11 @@
-//! Results as people read them: the evaluation table in Markdown, and SVG plots of the value of
-//! failures against REPS queries per allocator (mean and min-max band over seeds) and of how
+//! Results as people read them: the evaluation tables in Markdown (per strategy, learned against
+//! each other strategy paired by episode, and where recovery happens), and SVG plots of the value
+//! of failures against REPS queries per allocator (mean and min-max band over seeds) and of how
 //! each allocator spent its queries across recoveries (i, j).
 
-use crate::eval::{Evaluation, Strategy};
+use crate::episode::FailureKind;
+use crate::eval::{Evaluation, Recovered, Strategy};
+use crate::stats::PairedDifference;
 use crate::train::TrainingState;
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -55,6 +58,108 @@ pub fn results_table(eval: &Evaluation) -> String {
         );
     }
     s
+}
+
+/// A paired difference as `mean [lo, hi]`, scaled by `scale`, with `digits` decimals.
+fn difference(d: &PairedDifference, scale: f64, digits: usize) -> String {
+    let v = |x: f64| format!("{:+.digits$}", scale * x);
+    match d.ci95 {
+        Some([lo, hi]) => format!("{} [{}, {}]", v(d.mean), v(lo), v(hi)),
+        None => format!("{} (no interval)", v(d.mean)),
+    }
+}
+
+/// Learned minus each other strategy, paired by episode, with the 95 % intervals; "beats" only
+/// where the success interval excludes zero.
+pub fn paired_table(eval: &Evaluation) -> String {
+    if eval.paired.is_empty() {
+        return String::new();
+    }
+    let n = eval.paired.values().map(|p| p.success.n).max().unwrap_or(0);
+    let mut s = format!(
+        "learned minus each strategy, paired over the same {n} episodes (95 % t interval):\n\n\
+         | strategy | success (points) | cost (m) | learned beats it |\n|---|---|---|---|\n"
+    );
+    for name in Strategy::ALL.map(Strategy::name) {
+        let Some(p) = eval.paired.get(name) else {
+            continue;
+        };
+        let _ = writeln!(
+            s,
+            "| {name} | {} | {} | {} |",
+            difference(&p.success, 100.0, 1),
+            difference(&p.cost_m, 1.0, 3),
+            if p.beats { "yes" } else { "no" }
+        );
+    }
+    s
+}
+
+/// Rows (failure modes or kinds), a column per strategy that checks preconditions; each cell the
+/// share of the episodes whose first failure was in the row that still opened the door, and
+/// how many of how many.
+fn recovery_table(
+    title: &str,
+    rows: &[String],
+    cells: &BTreeMap<String, BTreeMap<String, Recovered>>,
+) -> String {
+    let columns: Vec<&str> = Strategy::ALL
+        .map(Strategy::name)
+        .into_iter()
+        .filter(|n| cells.contains_key(*n))
+        .collect();
+    let mut s = format!("| {title} | {} |\n|---|", columns.join(" | "));
+    s.push_str(&"---|".repeat(columns.len()));
+    s.push('\n');
+    for row in rows {
+        let _ = write!(s, "| {row} |");
+        for c in &columns {
+            let r = cells[*c].get(row).copied().unwrap_or_default();
+            if r.episodes == 0 {
+                s.push_str(" - (0) |");
+            } else {
+                let pct = 100.0 * r.door_open as f64 / r.episodes as f64;
+                let _ = write!(s, " {pct:.0} % ({}/{}) |", r.door_open, r.episodes);
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Where recovery happens: per failure mode and per failure kind of the first failure, how often
+/// each strategy still opened the door (open-loop checks no precondition and sees no failure).
+pub fn recovery_tables(eval: &Evaluation) -> String {
+    if eval.by_failure_mode.is_empty() {
+        return String::new();
+    }
+    let by_mode: BTreeMap<String, BTreeMap<String, Recovered>> = eval
+        .by_failure_mode
+        .iter()
+        .map(|(k, v)| {
+            let cells = v.iter().map(|(m, r)| (m.to_string(), *r)).collect();
+            (k.clone(), cells)
+        })
+        .collect();
+    let mut modes: Vec<usize> = eval
+        .by_failure_mode
+        .values()
+        .flat_map(|v| v.keys().copied())
+        .collect();
+    modes.sort_unstable();
+    modes.dedup();
+    let modes: Vec<String> = modes.iter().map(usize::to_string).collect();
+    let kinds: Vec<String> = FailureKind::ALL
+        .iter()
+        .map(|k| k.name().to_string())
+        .filter(|k| eval.by_failure_kind.values().any(|v| v.contains_key(k)))
+        .collect();
+    format!(
+        "door opened after a first failure, by its failure mode and kind (episodes opened / \
+         episodes with that first failure):\n\n{}\n{}",
+        recovery_table("failure mode", &modes, &by_mode),
+        recovery_table("failure kind", &kinds, &eval.by_failure_kind)
+    )
 }
 
 /// Per seed: MetaReSkill's final VoF against round-robin's, and the share of the budget

@@ -6,6 +6,7 @@ mod common;
 use common::{assert_input_error, reskill};
 use reskill::bench::on_threads;
 use reskill::config::SceneConfig;
+use reskill::eval::{self, Strategy};
 use reskill::model::{Model, ModelError};
 use reskill::skills::SkillSet;
 use reskill::task::Task;
@@ -169,20 +170,53 @@ fn a_killed_run_resumes_to_the_same_model_file() {
         (v["seeds"].as_u64(), v["episodes"].as_u64()),
         (Some(2), Some(3))
     );
-    for s in [
+    let strategies = [
         "learned",
         "retry",
         "recover-to-prev",
         "recover-to-start",
+        "learned-to-prev",
+        "learned-to-start",
         "no-recovery",
         "open-loop",
-    ] {
+    ];
+    for s in strategies {
         let r = &v["strategies"][s];
         for k in ["success_rate", "success_sd", "cost_m", "cost_sd"] {
             let x = r[k].as_f64().unwrap_or(f64::NAN);
             assert!(x.is_finite() && x >= 0.0, "{s}.{k} = {x}");
         }
         assert!(r["success_rate"].as_f64().unwrap() <= 1.0);
+    }
+    // Learned against every other strategy over all six episodes; where each recovers, with
+    // every episode whose first failure was seen counted once per mode and once per kind.
+    assert_eq!(v["paired"].as_object().unwrap().len(), strategies.len() - 1);
+    for s in &strategies[1..] {
+        let p = &v["paired"][s];
+        assert_eq!(p["success"]["n"].as_u64(), Some(6), "{p}");
+        let [lo, hi] = [0, 1].map(|k| p["success"]["ci95"][k].as_f64().unwrap());
+        let mean = p["success"]["mean"].as_f64().unwrap();
+        assert!(lo <= mean && mean <= hi, "{s}: {p}");
+        assert_eq!(p["beats"].as_bool(), Some(lo > 0.0), "{s}: {p}");
+    }
+    assert!(v["by_failure_mode"].get("open-loop").is_none());
+    for s in &strategies[..7] {
+        let total = |by: &str| -> (u64, u64) {
+            v[by][s]
+                .as_object()
+                .unwrap()
+                .values()
+                .fold((0, 0), |(n, k), c| {
+                    let (e, o) = (
+                        c["episodes"].as_u64().unwrap(),
+                        c["door_open"].as_u64().unwrap(),
+                    );
+                    assert!(o <= e, "{s}: {c}");
+                    (n + e, k + o)
+                })
+        };
+        assert_eq!(total("by_failure_mode"), total("by_failure_kind"), "{s}");
+        assert!(total("by_failure_mode").0 <= 6);
     }
 
     // The report writes the table and both plots.
@@ -205,6 +239,14 @@ fn a_killed_run_resumes_to_the_same_model_file() {
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
     assert!(
         md.contains("| learned |") && md.contains("| open-loop |"),
+        "{md}"
+    );
+    assert!(
+        md.contains("| learned-to-start |") && md.contains("learned beats it"),
+        "{md}"
+    );
+    assert!(
+        md.contains("| failure mode |") && md.contains("| failure kind |"),
         "{md}"
     );
     // The VoF plot draws a line per allocator, the allocation plot a bar per recovery trained
@@ -385,4 +427,31 @@ fn training_is_the_same_whatever_the_thread_count() {
         })
     };
     assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn strategies_are_paired_by_episode() {
+    let cfg = TrainConfig::load(&tiny()).unwrap();
+    let task = task(&cfg);
+    let state = train::prepare(&task, &cfg).unwrap();
+    let values = state.graph.value_iteration().unwrap();
+    let run = |s: Strategy| eval::run_strategy(&task, &state, &values, s, 2, 4, &|| {}).unwrap();
+    // Run twice, a strategy meets the same episodes: its paired difference is exactly zero.
+    let learned = run(Strategy::Learned);
+    let p = eval::paired(&learned, &run(Strategy::Learned));
+    for d in [&p.success, &p.cost_m] {
+        assert_eq!((d.n, d.mean, d.ci95), (8, 0.0, Some([0.0, 0.0])));
+    }
+    assert!(!p.beats);
+    // Every strategy that checks preconditions acts alike up to the first failure.
+    let failures = |o: &[eval::Outcome]| -> Vec<_> { o.iter().map(|x| x.first_failure).collect() };
+    assert!(
+        failures(&learned).iter().any(Option::is_some),
+        "no failure seen"
+    );
+    for s in Strategy::ALL {
+        if s != Strategy::OpenLoop {
+            assert_eq!(failures(&run(s)), failures(&learned), "{}", s.name());
+        }
+    }
 }
