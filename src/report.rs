@@ -87,7 +87,7 @@ pub fn paired_table(eval: &Evaluation) -> String {
         let _ = writeln!(
             s,
             "| {name} | {} | {} | {} |",
-            difference(&p.success, 100.0, 1),
+            difference(&p.success, 100.0, 2),
             difference(&p.cost_m, 1.0, 3),
             if p.beats { "yes" } else { "no" }
         );
