@@ -58,7 +58,15 @@ pub fn declared() -> Vec<Declared> {
         Declared {
             name: "arm_id",
             default: S("panda".into()),
-            check: params::any,
+            check: |v| match v {
+                ParameterValue::String(s)
+                    if !s.is_empty()
+                        && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') =>
+                {
+                    Ok(())
+                }
+                _ => Err("must be a name of letters, digits and _ (franka_ros2's arm_id)".into()),
+            },
         },
         Declared {
             name: "real_time_factor",
@@ -93,12 +101,20 @@ pub fn declared() -> Vec<Declared> {
         Declared {
             name: "seed",
             default: Integer(1),
-            check: params::any,
+            check: |v| match v {
+                ParameterValue::Integer(i) if *i >= 0 => Ok(()),
+                _ => Err("must be an integer >= 0".into()),
+            },
         },
         Declared {
             name: "sigma",
             default: Double(-1.0),
-            check: params::any,
+            check: |v| match v {
+                ParameterValue::Double(x) if x.is_finite() && *x <= 0.5 => Ok(()),
+                _ => Err(
+                    "must be a finite number of metres up to 0.5 (negative: the scene's)".into(),
+                ),
+            },
         },
         name("joint_states_topic", "/franka/joint_states"),
         name(

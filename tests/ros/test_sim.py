@@ -324,3 +324,18 @@ def test_a_client_vanishing_mid_goal_is_survived(rcl, sim, ros_domain):
     assert result.success and abs(feedback[-1].current_width - 0.05) < 0.003
     assert sim.proc.poll() is None
     move.destroy()
+
+
+@pytest.mark.parametrize("override, needle", [
+    ("sigma:=.nan", "sigma"),
+    ("real_time_factor:=-2.0", "real_time_factor"),
+    ("arm_id:=pan/da", "arm_id"),
+    ("equilibrium_pose_topic:=relative/name", "absolute ROS name"),
+    ("handle:=doorknob", "unknown handle `doorknob`"),
+])
+def test_bad_parameters_stop_the_node_with_the_reason(ros_domain, override, needle):
+    s = Sim(ros_domain + 50, "--ros-args", "-p", override)
+    code = s.proc.wait(timeout=20)
+    err = s.proc.stderr.read()
+    assert code == 2 and needle in err, err
+    assert "panicked" not in err
