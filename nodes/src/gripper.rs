@@ -2,23 +2,13 @@
 //! gripper, as franka_gripper gives them: one goal at a time (a new one preempts the old),
 //! `current_width` feedback while the fingers move, and a result once they stop.
 
-use crate::ros;
 use reskill::hardware::Robot;
 use reskill::sim::Sim;
-use reskill_msgs::RosAction;
-use reskill_msgs::builtin_interfaces::Time;
 use reskill_msgs::franka_msgs::{
     GraspFeedback, GraspGoal, GraspResult, HomingFeedback, HomingResult, MoveFeedback, MoveGoal,
     MoveResult,
 };
-use ros2_client::action::{
-    ActionServer, ActionServerQosPolicies, GetResultResponse, GoalId, GoalInfo, GoalStatusEnum,
-    SendGoalResponse,
-};
-use ros2_client::action_msgs::{
-    CancelGoalResponse, CancelGoalResponseEnum, GoalStatus, GoalStatusArray,
-};
-use ros2_client::{Node, RmwRequestId, ServiceMapping};
+use ros2_client::action::{GoalId, GoalInfo, GoalStatusEnum};
 
 /// The Panda hand's limits (franka_gripper refuses goals outside them).
 pub const MAX_WIDTH: f64 = 0.08;
@@ -227,146 +217,6 @@ macro_rules! gripper_messages {
     )*};
 }
 gripper_messages!(MoveResult, MoveFeedback; GraspResult, GraspFeedback; HomingResult, HomingFeedback);
-
-/// One of the gripper's action servers, with the goals it has ended.
-pub struct Gripper<A: RosAction> {
-    pub server: ActionServer<A::Goal, A::Result, A::Feedback>,
-    /// Result requests waiting for their goal to end.
-    waiting: Vec<(RmwRequestId, GoalId)>,
-    /// Goals that ended, with their result (the last few, for late result requests).
-    ended: Vec<(GoalInfo, GoalStatusEnum, A::Result)>,
-}
-
-fn action_qos() -> ActionServerQosPolicies {
-    ActionServerQosPolicies {
-        goal_service: ros::reliable(10),
-        result_service: ros::reliable(10),
-        cancel_service: ros::reliable(10),
-        feedback_publisher: ros::reliable(10),
-        status_publisher: ros::latched(),
-    }
-}
-
-impl<A: RosAction> Gripper<A>
-where
-    A::Result: Outcome,
-    A::Feedback: Progress,
-{
-    pub fn new(node: &mut Node, ns: &str, action: &str) -> anyhow::Result<Self> {
-        let server = node
-            .create_action_server(
-                ServiceMapping::Enhanced,
-                &ros::name(&format!("{ns}/{action}"))?,
-                &A::type_name(),
-                action_qos(),
-            )
-            .map_err(|e| anyhow::anyhow!("action {ns}/{action}: {e:?}"))?;
-        Ok(Gripper {
-            server,
-            waiting: vec![],
-            ended: vec![],
-        })
-    }
-
-    pub fn respond(&self, id: RmwRequestId, accepted: bool, stamp: Time) {
-        let _ = self
-            .server
-            .send_goal_response(id, SendGoalResponse { accepted, stamp });
-    }
-
-    pub fn feedback(&self, goal: GoalId, width: f64) {
-        let _ = self
-            .server
-            .send_feedback(goal, A::Feedback::feedback(width));
-    }
-
-    pub fn end(&mut self, info: GoalInfo, status: GoalStatusEnum, success: bool, error: String) {
-        let result = A::Result::result(success, error);
-        self.ended.push((info, status, result));
-        if self.ended.len() > 16 {
-            self.ended.remove(0);
-        }
-        self.answer_waiting();
-        self.statuses(None);
-    }
-
-    fn answer_waiting(&mut self) {
-        let ended = &self.ended;
-        let server = &self.server;
-        self.waiting.retain(|(req, goal)| {
-            match ended.iter().find(|(info, ..)| info.goal_id == *goal) {
-                Some((_, status, result)) => {
-                    let _ = server.send_result(
-                        *req,
-                        GetResultResponse {
-                            status: *status,
-                            result: result.clone(),
-                        },
-                    );
-                    false
-                }
-                None => true,
-            }
-        });
-    }
-
-    /// Answers cancel requests (true when one names the `active` goal) and takes result
-    /// requests, answering those whose goal has ended.
-    pub fn serve(&mut self, active: Option<&GoalInfo>) -> bool {
-        let mut cancel = false;
-        while let Ok(Some((req, c))) = self.server.receive_cancel_request() {
-            let hit = active.filter(|info| cancel_names(&c, &info.goal_id));
-            let (return_code, goals_canceling) = match hit {
-                Some(info) => (CancelGoalResponseEnum::None, vec![info.clone()]),
-                None => (CancelGoalResponseEnum::UnknownGoal, vec![]),
-            };
-            cancel |= hit.is_some();
-            let _ = self.server.send_cancel_response(
-                req,
-                CancelGoalResponse {
-                    return_code,
-                    goals_canceling,
-                },
-            );
-        }
-        while let Ok(Some((req, r))) = self.server.receive_result_request() {
-            self.waiting.push((req, r.goal_id));
-        }
-        self.answer_waiting();
-        cancel
-    }
-
-    pub fn statuses(&self, active: Option<&GoalInfo>) {
-        let mut status_list: Vec<GoalStatus> = self
-            .ended
-            .iter()
-            .map(|(info, status, _)| GoalStatus {
-                goal_info: info.clone(),
-                status: *status,
-            })
-            .collect();
-        if let Some(info) = active {
-            status_list.push(GoalStatus {
-                goal_info: info.clone(),
-                status: GoalStatusEnum::Executing,
-            });
-        }
-        let _ = self
-            .server
-            .send_goal_statuses(GoalStatusArray { status_list });
-    }
-}
-
-/// Whether a cancel request names `goal` (or every goal).
-fn cancel_names(request: &impl serde::Serialize, goal: &GoalId) -> bool {
-    // The request's fields are private to ros2-client; its serde form is not.
-    let Ok(r) = serde_json::to_value(request) else {
-        return false;
-    };
-    let id = &r["goal_info"]["goal_id"];
-    serde_json::to_value(goal).is_ok_and(|g| *id == g)
-        || serde_json::to_value(GoalId::ZERO).is_ok_and(|z| *id == z)
-}
 
 #[cfg(test)]
 mod tests {

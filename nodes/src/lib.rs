@@ -2,6 +2,7 @@
 //! services and actions with ros2-client. `reskill_sim` stands in for the Panda behind
 //! franka_ros2's names; [`franka::FrankaRobot`] drives any arm behind those names.
 
+pub mod action;
 pub mod episodes;
 pub mod franka;
 pub mod gripper;

@@ -3,7 +3,8 @@
 //! `real_time_factor` and publishes `/clock`; at `real_time_factor` 0 it runs as fast as its
 //! commander keeps up (see [`Pace`]).
 
-use crate::gripper::{self, Active, Command, Gripper, Kind};
+use crate::action::Goals;
+use crate::gripper::{self, Active, Command, Kind, Outcome, Progress};
 use crate::params::{self, Declared, Get, Values};
 use crate::ros;
 use anyhow::Context as _;
@@ -204,9 +205,9 @@ pub struct SimNode {
     equilibrium: Subscription<PoseStamped>,
     reset: Server<ResetEpisodeRequest, ResetEpisodeResponse>,
     stop: Server<<Trigger as RosService>::Request, TriggerResponse>,
-    grasp: Gripper<Grasp>,
-    moves: Gripper<Move>,
-    homing: Gripper<Homing>,
+    grasp: Goals<Grasp>,
+    moves: Goals<Move>,
+    homing: Goals<Homing>,
     active: Option<(Kind, Active)>,
     pace: Pace,
     next_perception_ns: i64,
@@ -308,9 +309,9 @@ impl SimNode {
                 ros::reliable(10),
             )
             .map_err(|e| anyhow::anyhow!("stop service: {e:?}"))?;
-        let grasp = Gripper::new(&mut node, &ns, "grasp")?;
-        let moves = Gripper::new(&mut node, &ns, "move")?;
-        let homing = Gripper::new(&mut node, &ns, "homing")?;
+        let grasp = Goals::new(&mut node, &format!("{ns}/grasp"))?;
+        let moves = Goals::new(&mut node, &format!("{ns}/move"))?;
+        let homing = Goals::new(&mut node, &format!("{ns}/homing"))?;
         ros::spin(&mut node)?;
         // The URDF names the links panda_*; franka_ros2 prefixes them with arm_id.
         let urdf = PANDA_URDF.replace("\"panda_", &format!("\"{arm}_"));
@@ -476,18 +477,25 @@ impl SimNode {
 
     fn feedback(&self, kind: Kind, id: GoalId, width: f64) {
         match kind {
-            Kind::Move => self.moves.feedback(id, width),
-            Kind::Grasp => self.grasp.feedback(id, width),
-            Kind::Homing => self.homing.feedback(id, width),
+            Kind::Move => self.moves.feedback(id, Progress::feedback(width)),
+            Kind::Grasp => self.grasp.feedback(id, Progress::feedback(width)),
+            Kind::Homing => self.homing.feedback(id, Progress::feedback(width)),
         }
     }
 
     fn end_active(&mut self, status: GoalStatusEnum, success: bool, error: String) {
         if let Some((kind, active)) = self.active.take() {
             match kind {
-                Kind::Move => self.moves.end(active.info, status, success, error),
-                Kind::Grasp => self.grasp.end(active.info, status, success, error),
-                Kind::Homing => self.homing.end(active.info, status, success, error),
+                Kind::Move => self
+                    .moves
+                    .end(active.info, status, Outcome::result(success, error)),
+                Kind::Grasp => self
+                    .grasp
+                    .end(active.info, status, Outcome::result(success, error)),
+                Kind::Homing => {
+                    self.homing
+                        .end(active.info, status, Outcome::result(success, error))
+                }
             }
         }
     }

@@ -1,0 +1,152 @@
+//! ROS 2 actions served by polling from a node's own loop: goal responses, feedback, results
+//! for whoever asks (also after the goal ended), cancel requests and the goal status topic, on
+//! ros2-client's action server.
+
+use crate::ros;
+use reskill_msgs::RosAction;
+use reskill_msgs::builtin_interfaces::Time;
+use ros2_client::action::{
+    ActionServer, ActionServerQosPolicies, GetResultResponse, GoalId, GoalInfo, GoalStatusEnum,
+    SendGoalResponse,
+};
+use ros2_client::action_msgs::{
+    CancelGoalResponse, CancelGoalResponseEnum, GoalStatus, GoalStatusArray,
+};
+use ros2_client::{Node, RmwRequestId, ServiceMapping};
+
+/// An action server driven by polling, one goal executing at a time, with the goals it has
+/// ended (the last few, for late result requests).
+pub struct Goals<A: RosAction> {
+    pub server: ActionServer<A::Goal, A::Result, A::Feedback>,
+    /// Result requests waiting for their goal to end.
+    waiting: Vec<(RmwRequestId, GoalId)>,
+    /// Goals that ended, with their result (the last few, for late result requests).
+    ended: Vec<(GoalInfo, GoalStatusEnum, A::Result)>,
+}
+
+fn action_qos() -> ActionServerQosPolicies {
+    ActionServerQosPolicies {
+        goal_service: ros::reliable(10),
+        result_service: ros::reliable(10),
+        cancel_service: ros::reliable(10),
+        feedback_publisher: ros::reliable(10),
+        status_publisher: ros::latched(),
+    }
+}
+
+impl<A: RosAction> Goals<A> {
+    /// Serves action `name` (absolute).
+    pub fn new(node: &mut Node, name: &str) -> anyhow::Result<Self> {
+        let server = node
+            .create_action_server(
+                ServiceMapping::Enhanced,
+                &ros::name(name)?,
+                &A::type_name(),
+                action_qos(),
+            )
+            .map_err(|e| anyhow::anyhow!("action {name}: {e:?}"))?;
+        Ok(Goals {
+            server,
+            waiting: vec![],
+            ended: vec![],
+        })
+    }
+
+    pub fn respond(&self, id: RmwRequestId, accepted: bool, stamp: Time) {
+        let _ = self
+            .server
+            .send_goal_response(id, SendGoalResponse { accepted, stamp });
+    }
+
+    pub fn feedback(&self, goal: GoalId, feedback: A::Feedback) {
+        let _ = self.server.send_feedback(goal, feedback);
+    }
+
+    /// Ends goal `info` with `status` and `result`, answering whoever asked for it.
+    pub fn end(&mut self, info: GoalInfo, status: GoalStatusEnum, result: A::Result) {
+        self.ended.push((info, status, result));
+        if self.ended.len() > 16 {
+            self.ended.remove(0);
+        }
+        self.answer_waiting();
+        self.statuses(None);
+    }
+
+    fn answer_waiting(&mut self) {
+        let ended = &self.ended;
+        let server = &self.server;
+        self.waiting.retain(|(req, goal)| {
+            match ended.iter().find(|(info, ..)| info.goal_id == *goal) {
+                Some((_, status, result)) => {
+                    let _ = server.send_result(
+                        *req,
+                        GetResultResponse {
+                            status: *status,
+                            result: result.clone(),
+                        },
+                    );
+                    false
+                }
+                None => true,
+            }
+        });
+    }
+
+    /// Answers cancel requests (true when one names the `active` goal) and takes result
+    /// requests, answering those whose goal has ended.
+    pub fn serve(&mut self, active: Option<&GoalInfo>) -> bool {
+        let mut cancel = false;
+        while let Ok(Some((req, c))) = self.server.receive_cancel_request() {
+            let hit = active.filter(|info| cancel_names(&c, &info.goal_id));
+            let (return_code, goals_canceling) = match hit {
+                Some(info) => (CancelGoalResponseEnum::None, vec![info.clone()]),
+                None => (CancelGoalResponseEnum::UnknownGoal, vec![]),
+            };
+            cancel |= hit.is_some();
+            let _ = self.server.send_cancel_response(
+                req,
+                CancelGoalResponse {
+                    return_code,
+                    goals_canceling,
+                },
+            );
+        }
+        while let Ok(Some((req, r))) = self.server.receive_result_request() {
+            self.waiting.push((req, r.goal_id));
+        }
+        self.answer_waiting();
+        cancel
+    }
+
+    /// Publishes the status of every goal known: the ended ones and `active`.
+    pub fn statuses(&self, active: Option<&GoalInfo>) {
+        let mut status_list: Vec<GoalStatus> = self
+            .ended
+            .iter()
+            .map(|(info, status, _)| GoalStatus {
+                goal_info: info.clone(),
+                status: *status,
+            })
+            .collect();
+        if let Some(info) = active {
+            status_list.push(GoalStatus {
+                goal_info: info.clone(),
+                status: GoalStatusEnum::Executing,
+            });
+        }
+        let _ = self
+            .server
+            .send_goal_statuses(GoalStatusArray { status_list });
+    }
+}
+
+/// Whether a cancel request names `goal` (or every goal).
+fn cancel_names(request: &impl serde::Serialize, goal: &GoalId) -> bool {
+    // The request's fields are private to ros2-client; its serde form is not.
+    let Ok(r) = serde_json::to_value(request) else {
+        return false;
+    };
+    let id = &r["goal_info"]["goal_id"];
+    serde_json::to_value(goal).is_ok_and(|g| *id == g)
+        || serde_json::to_value(GoalId::ZERO).is_ok_and(|z| *id == z)
+}
