@@ -10,3 +10,4 @@ pub mod params;
 pub mod process;
 pub mod ros;
 pub mod sim;
+pub mod trainer;

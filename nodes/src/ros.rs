@@ -9,6 +9,8 @@ use ros2_client::qos::{Durability, History, Reliability, WhenFull};
 use ros2_client::{
     Context, Name, Node, NodeName, NodeOptions, ParameterValue, QosProfile, ros2::LogLevel,
 };
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 /// Reliable, volatile, the last `depth` samples: commands and state streams (rclpy's default).
@@ -53,24 +55,35 @@ pub fn context() -> anyhow::Result<Context> {
 }
 
 /// A node named `name` in the root namespace with `values` declared as its parameters (served
-/// to `ros2 param` and rclpy), refusing sets that `check` refuses.
+/// to `ros2 param` and rclpy), refusing later sets that `check` refuses. (ros2-client passes
+/// the declarations through the validator too; `values` were checked before.)
 pub fn node(
     context: &Context,
     name: &str,
     values: &Values,
     check: fn(&str, &ParameterValue) -> Result<(), String>,
 ) -> anyhow::Result<Node> {
+    let running = Arc::new(AtomicBool::new(false));
+    let declared = running.clone();
     let mut options = NodeOptions::new()
         .enable_rosout(true)
         .start_parameter_services(true)
-        .parameter_validator(Box::new(check));
+        .parameter_validator(Box::new(move |k, v| {
+            if declared.load(Ordering::Relaxed) {
+                check(k, v)
+            } else {
+                Ok(())
+            }
+        }));
     for (k, v) in values {
         options = options.declare_parameter(k, v.clone());
     }
     let node_name = NodeName::new("/", name).map_err(|e| anyhow::anyhow!("node name: {e:?}"))?;
-    context
+    let node = context
         .new_node(node_name, options)
-        .map_err(|e| anyhow::anyhow!("node {name}: {e:?}"))
+        .map_err(|e| anyhow::anyhow!("node {name}: {e:?}"))?;
+    running.store(true, Ordering::Relaxed);
+    Ok(node)
 }
 
 /// Runs the node's spinner (discovery, parameter services) on a thread of its own.

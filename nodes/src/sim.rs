@@ -138,15 +138,8 @@ pub fn declared() -> Vec<Declared> {
     ]
 }
 
-/// Set once the node runs: declaring the parameters passes them through `live_check` too, and
-/// those values were already checked by `params::resolve`.
-static RUNNING: AtomicBool = AtomicBool::new(false);
-
 /// Parameters that can change while the node runs; the rest are fixed at start.
 fn live_check(name: &str, v: &ParameterValue) -> Result<(), String> {
-    if !RUNNING.load(Ordering::Relaxed) {
-        return Ok(());
-    }
     match name {
         "real_time_factor" | "lockstep_period" => params::non_negative(v),
         "lockstep_timeout" | "perception_rate" => params::positive(v),
@@ -355,7 +348,6 @@ impl SimNode {
         };
         me.publish_state();
         me.perceive();
-        RUNNING.store(true, Ordering::Relaxed);
         me.log(
             LogLevel::Info,
             &format!(

@@ -1,0 +1,127 @@
+"""reskill_recovery_trainer from rclpy: a training goal streams a feedback per REPS query and
+announces the model it wrote; cancel keeps the checkpoint and a resume goal ends with the model
+of an uninterrupted run; bad goals and corrupt model files are refused with the reason."""
+
+import hashlib
+import subprocess
+
+import pytest
+from rclpy.action import ActionClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from rcl_interfaces.msg import Log
+from reskill_msgs.action import TrainRecoveries
+from reskill_msgs.msg import ModelInfo, TrainingProgress
+from reskill_msgs.srv import LoadModel
+
+from conftest import BIN, ROOT, start, wait_for
+
+TINY = str(ROOT / "tests" / "data" / "train-tiny.yaml")
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture(scope="module")
+def trainer(ros_domain):
+    p = start([str(BIN / "reskill_recovery_trainer")], ros_domain,
+              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    yield p
+    p.terminate()
+    p.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory):
+    """The model of an uninterrupted four-query run, from the command line."""
+    out = tmp_path_factory.mktemp("straight") / "model.json"
+    subprocess.run([str(BIN / "reskill"), "train", "--config", TINY, "--budget", "4", "--json",
+                    "--out", str(out)], check=True, capture_output=True, timeout=600)
+    return out.read_bytes()
+
+
+def send(rcl, client, goal, on_feedback=None, timeout=600):
+    assert client.wait_for_server(timeout_sec=20), "no /reskill/train_recoveries"
+    sent = client.send_goal_async(goal, feedback_callback=on_feedback)
+    wait_for(sent.done, 20, "goal response", spin=rcl)
+    return sent.result()
+
+
+def result_of(rcl, handle, timeout=600):
+    r = handle.get_result_async()
+    wait_for(r.done, timeout, "training result", spin=rcl)
+    return r.result()
+
+
+def test_a_goal_streams_feedback_and_announces_its_model(rcl, trainer, tmp_path):
+    models = []
+    rcl.create_subscription(ModelInfo, "/reskill/model", models.append, LATCHED)
+    progress = []
+    rcl.create_subscription(TrainingProgress, "/reskill/training_progress", progress.append, RELIABLE)
+    client = ActionClient(rcl, TrainRecoveries, "/reskill/train_recoveries")
+    feedback = []
+    out = tmp_path / "m.json"
+    h = send(rcl, client, TrainRecoveries.Goal(profile=TINY, budget=2, seed=-1, out=str(out)),
+             lambda f: feedback.append(f.feedback.progress))
+    assert h.accepted
+    res = result_of(rcl, h).result
+    assert res.success, res.message
+    assert [f.query for f in feedback] == [0, 1] and feedback[-1].budget_used == 2
+    assert all(0.0 <= f.q_after <= 1.0 and f.q_after >= f.q_before for f in feedback)
+    wait_for(lambda: len(progress) >= 2, what="/reskill/training_progress", spin=rcl)
+    wait_for(lambda: models and models[-1].path == str(out), what="/reskill/model", spin=rcl)
+    m = models[-1]
+    assert m.loaded and m.sha256 == hashlib.sha256(out.read_bytes()).hexdigest()
+    assert m.failure_modes >= 1 and m.vof == feedback[-1].vof
+    client.destroy()
+
+
+def test_cancel_keeps_the_checkpoint_and_resume_ends_with_the_straight_model(
+        rcl, trainer, tmp_path, straight):
+    client = ActionClient(rcl, TrainRecoveries, "/reskill/train_recoveries")
+    out = tmp_path / "m.json"
+    feedback = []
+    goal = TrainRecoveries.Goal(profile=TINY, budget=4, seed=-1, out=str(out))
+    h = send(rcl, client, goal, lambda f: feedback.append(f.feedback))
+    wait_for(lambda: feedback, 600, "the first query's feedback", spin=rcl)
+    cancel = h.cancel_goal_async()
+    wait_for(cancel.done, 20, "cancel response", spin=rcl)
+    res = result_of(rcl, h)
+    assert res.status == 5, res  # CANCELED
+    assert "stopped after" in res.result.message and not out.exists()
+    assert (tmp_path / "m.json.ckpt").exists()
+    goal.resume = True
+    h = send(rcl, client, goal)
+    res = result_of(rcl, h).result
+    assert res.success, res.message
+    assert out.read_bytes() == straight
+    client.destroy()
+
+
+@pytest.mark.parametrize("goal, needle", [
+    (dict(allocator="greedy"), "allocator"),
+    (dict(budget=1_000_000), "allocation.budget"),
+    (dict(out=""), "out"),
+    (dict(profile="/nonexistent/profile.yaml"), "profile.yaml"),
+    (dict(out="/nonexistent/dir/m.json"), "does not exist"),
+])
+def test_bad_goals_end_with_the_reason(rcl, trainer, tmp_path, goal, needle):
+    client = ActionClient(rcl, TrainRecoveries, "/reskill/train_recoveries")
+    g = TrainRecoveries.Goal(profile=TINY, seed=-1, out=str(tmp_path / "m.json"))
+    for k, v in goal.items():
+        setattr(g, k, v)
+    res = result_of(rcl, send(rcl, client, g), timeout=30).result
+    assert not res.success and needle in res.message, res.message
+    client.destroy()
+
+
+def test_a_corrupt_model_is_refused_and_the_current_one_kept(rcl, trainer, tmp_path):
+    load = rcl.create_client(LoadModel, "/reskill/load_model")
+    assert load.wait_for_service(timeout_sec=20)
+    bad = tmp_path / "corrupt.json"
+    bad.write_text('{"format": "reskill-model", "version": 1, "state": {')
+    future = load.call_async(LoadModel.Request(path=str(bad)))
+    wait_for(future.done, 20, "load_model answer", spin=rcl)
+    a = future.result()
+    assert not a.success and "corrupt.json" in a.message, a.message
+    assert a.model.path != str(bad)
