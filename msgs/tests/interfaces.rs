@@ -14,7 +14,10 @@ use reskill_msgs::franka_msgs::{Grasp, GraspEpsilon, Homing, Move};
 use reskill_msgs::geometry_msgs::{
     Point, Pose, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion,
 };
-use reskill_msgs::reskill_msgs::{ResetEpisode, WorldState};
+use reskill_msgs::reskill_msgs::{
+    Belief, ClassifyFailure, ExecuteTask, FailureMode, LoadModel, ModelInfo, ResetEpisode,
+    SkillEvent, SymbolicState, TrainRecoveries, TrainingProgress, WorldState,
+};
 use reskill_msgs::rosgraph_msgs::Clock;
 use reskill_msgs::sensor_msgs::JointState;
 use reskill_msgs::std_msgs::{Header, StringMsg};
@@ -248,7 +251,17 @@ fn rust_types() -> (Vec<Interface>, Registry, BTreeMap<String, String>) {
     .action::<Move>()
     .action::<Homing>()
     .msg::<WorldState>()
-    .srv::<ResetEpisode>();
+    .srv::<ResetEpisode>()
+    .msg::<Belief>()
+    .msg::<SymbolicState>()
+    .msg::<FailureMode>()
+    .msg::<SkillEvent>()
+    .msg::<TrainingProgress>()
+    .msg::<ModelInfo>()
+    .srv::<ClassifyFailure>()
+    .srv::<LoadModel>()
+    .action::<ExecuteTask>()
+    .action::<TrainRecoveries>();
     let registry = types
         .tracer
         .registry()

@@ -3,9 +3,13 @@
 //! franka_ros2's names; [`franka::FrankaRobot`] drives any arm behind those names.
 
 pub mod action;
+pub mod classifier;
 pub mod episodes;
+pub mod estimator;
 pub mod franka;
 pub mod gripper;
+pub mod model_watch;
+pub mod monitor;
 pub mod params;
 pub mod process;
 pub mod ros;

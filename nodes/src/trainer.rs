@@ -5,10 +5,10 @@
 //! `/reskill/model` (latched) announcing the current model to the other nodes.
 
 use crate::action::Goals;
+use crate::model_watch;
 use crate::params::{self, Declared, Get, Values};
 use crate::ros;
 use reskill::config::SceneConfig;
-use reskill::model::Model;
 use reskill::skills::SkillSet;
 use reskill::task::Task;
 use reskill::train::{self, RoundLog, TrainConfig, TrainError};
@@ -22,7 +22,6 @@ use ros2_client::action::{GoalInfo, GoalStatusEnum};
 use ros2_client::builtin_interfaces::Time;
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Node, ParameterValue, Publisher, Server, ServiceMapping};
-use sha2::{Digest, Sha256};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -114,22 +113,8 @@ fn configure(goal: &TrainRecoveriesGoal) -> Result<(TrainConfig, PathBuf, String
 }
 
 /// What `/reskill/model` says of a model file.
-pub fn model_info(path: &Path, profile: &str) -> Result<ModelInfo, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let model = Model::load_complete(path).map_err(|e| e.to_string())?;
-    let vof = model
-        .state
-        .graph
-        .value_of_failures()
-        .map_err(|e| e.to_string())?;
-    Ok(ModelInfo {
-        path: path.display().to_string(),
-        sha256: format!("{:x}", Sha256::digest(&bytes)),
-        profile: profile.to_string(),
-        vof,
-        failure_modes: model.state.failure_modes.len() as u32,
-        loaded: true,
-    })
+fn model_info(path: &Path, profile: &str) -> Result<ModelInfo, String> {
+    model_watch::load(path, profile, "").map(|l| l.info)
 }
 
 pub struct TrainerNode {
@@ -161,10 +146,7 @@ impl TrainerNode {
             handle,
         };
         let context = ros::context()?;
-        let mut node = ros::node(&context, NODE, &values, |name, _| match name {
-            "use_sim_time" => Ok(()),
-            _ => Err("read at start; restart the node to change it".into()),
-        })?;
+        let mut node = ros::node(&context, NODE, &values, model_watch::read_at_start)?;
         let goals = Goals::new(&mut node, &values.string("action"))?;
         let load = node
             .create_server(

@@ -1,0 +1,773 @@
+//! `reskill_state_estimator`: the belief over the 18-D world state (`/reskill/belief`) from
+//! proprioception (joint states, the TCP pose, the gripper's fingers) and the handle
+//! observations, assembled as the in-process belief is (`Task::perceive`, `Sim::world_state`).
+//!
+//! The handle position is filtered by [`HandleFilter`] in one of two modes:
+//! - `kalman`: a Kalman filter over a handle that stays where it is, but for a slow random walk
+//!   (`process_noise`, m^2/s per axis) and what a robot action may move it (`action_noise`, m
+//!   per axis, added at the end of every skill: turning the handle and pulling the door move
+//!   the grasp point by centimetres). Each observation's covariance is its measurement noise
+//!   (or `measurement_sigma` when set). Between actions its variance shrinks as sigma^2 / n.
+//! - `protocol`: the evaluation protocol's estimator, in which a fresh estimate is made after
+//!   every robot action with half the sigma of the one before. From perception of constant
+//!   sigma the node gets that by averaging: after the k-th action the estimate is the mean of
+//!   the first 4^k observations that follow (sigma / 2^k), held until the next action. A robot
+//!   action is the end of a nominal or recovery skill on `/reskill/skill_events`; the start of
+//!   a task restarts the count. Whoever decides on the belief waits for `observations` to reach
+//!   4^`actions` (capped at `protocol_max_observations`, past which sigma stops halving).
+//!
+//! The rest of the state: joints and TCP position as measured, gripper = the sum of the finger
+//! positions, `door_yaw` from the observation's orientation (perception reports the handle in
+//! the door's frame), `tcp_roll` as `Sim::world_state` computes it from the TCP orientation in
+//! that frame. The handle and hinge angles need door sensing, which a Panda does not have:
+//! with `door_state_topic` set they come from it (in the sim, its ground truth
+//! `/reskill/sim/world_state` stands in for a hinge encoder and a handle tracker, as the
+//! in-process belief uses the true angles); without it they are 0 (door shut, handle at rest)
+//! with the variance `door_prior_sigma`^2, which says they are not known.
+
+use crate::model_watch::{advertise, read_at_start, subscribe};
+use crate::params::{self, Declared, Get, Values};
+use crate::ros;
+use anyhow::Context as _;
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use reskill::world;
+use reskill_msgs::RosType;
+use reskill_msgs::builtin_interfaces::Time;
+use reskill_msgs::geometry_msgs::{PoseStamped, PoseWithCovarianceStamped};
+use reskill_msgs::reskill_msgs::{Belief, SkillEvent, WorldState};
+use reskill_msgs::sensor_msgs::JointState;
+use reskill_msgs::std_msgs::Header;
+use ros2_client::ros2::LogLevel;
+use ros2_client::{Node, ParameterValue, Publisher, Subscription};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+pub const NODE: &str = "reskill_state_estimator";
+
+/// How the handle position is estimated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Mode {
+    Kalman,
+    Protocol,
+}
+
+/// The handle position's estimate: mean and covariance from the observations.
+#[derive(Clone, Debug)]
+pub struct HandleFilter {
+    mode: Mode,
+    /// Random-walk variance per axis and second (m^2/s), in `kalman` mode.
+    process_noise: f64,
+    /// Variance per axis a robot action adds (m^2), in `kalman` mode.
+    action_noise: f64,
+    /// Observations averaged after an action at most, in `protocol` mode.
+    max_window: u64,
+    estimate: Option<(Vector3<f64>, Matrix3<f64>)>,
+    last_ns: i64,
+    observations: u64,
+    actions: u32,
+}
+
+impl HandleFilter {
+    pub fn new(mode: Mode, process_noise: f64, action_noise: f64, max_window: u64) -> Self {
+        HandleFilter {
+            mode,
+            process_noise,
+            action_noise,
+            max_window: max_window.max(1),
+            estimate: None,
+            last_ns: 0,
+            observations: 0,
+            actions: 0,
+        }
+    }
+
+    /// Observations the current protocol estimate averages: 4^actions, capped.
+    pub fn window(&self) -> u64 {
+        4u64.saturating_pow(self.actions).min(self.max_window)
+    }
+
+    /// An observation `z` with covariance `r`, taken at `stamp_ns`.
+    pub fn observe(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) {
+        if self.mode == Mode::Protocol && self.observations >= self.window() {
+            return;
+        }
+        let q = match self.mode {
+            Mode::Kalman => self.process_noise * ((stamp_ns - self.last_ns).max(0) as f64 * 1e-9),
+            Mode::Protocol => 0.0,
+        };
+        self.estimate = Some(match self.estimate {
+            None => (z, r),
+            Some((x, p)) => {
+                let p = p + Matrix3::identity() * q;
+                match (p + r).try_inverse() {
+                    Some(s) => {
+                        let k = p * s;
+                        let i_k = Matrix3::identity() - k;
+                        // Joseph form: stays symmetric and positive semi-definite.
+                        (
+                            x + k * (z - x),
+                            i_k * p * i_k.transpose() + k * r * k.transpose(),
+                        )
+                    }
+                    // Both exact: the observation is the handle.
+                    None => (z, r),
+                }
+            }
+        });
+        self.last_ns = stamp_ns;
+        self.observations += 1;
+    }
+
+    /// The robot acted: the handle may have moved (`kalman`), or the next estimate starts
+    /// afresh, twice as precise (`protocol`).
+    pub fn action(&mut self) {
+        self.actions = self.actions.saturating_add(1);
+        match self.mode {
+            Mode::Kalman => {
+                if let Some((_, p)) = &mut self.estimate {
+                    *p += Matrix3::identity() * self.action_noise;
+                }
+            }
+            Mode::Protocol => {
+                self.estimate = None;
+                self.observations = 0;
+            }
+        }
+    }
+
+    /// A new task: forget the handle and the actions.
+    pub fn restart(&mut self) {
+        self.estimate = None;
+        self.observations = 0;
+        self.actions = 0;
+    }
+
+    pub fn estimate(&self) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+        self.estimate
+    }
+
+    pub fn observations(&self) -> u64 {
+        self.observations
+    }
+
+    pub fn actions(&self) -> u32 {
+        self.actions
+    }
+}
+
+/// What a handle observation says.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation {
+    pub position: Vector3<f64>,
+    pub covariance: Matrix3<f64>,
+    /// The door frame's orientation (perception reports the handle in it).
+    pub door: UnitQuaternion<f64>,
+}
+
+/// A handle observation, its covariance `measurement_sigma`^2 when that is positive, or why it
+/// cannot be used.
+pub fn observation(
+    m: &PoseWithCovarianceStamped,
+    measurement_sigma: f64,
+) -> Result<Observation, String> {
+    let p = &m.pose.pose.position;
+    let o = &m.pose.pose.orientation;
+    let z = Vector3::new(p.x, p.y, p.z);
+    let q = Quaternion::new(o.w, o.x, o.y, o.z);
+    if !z.iter().all(|v| v.is_finite()) || !q.coords.iter().all(|v| v.is_finite()) {
+        return Err("not finite".into());
+    }
+    if (q.norm() - 1.0).abs() > 1e-3 {
+        return Err(format!(
+            "orientation is not a unit quaternion (norm {:.4})",
+            q.norm()
+        ));
+    }
+    let c = &m.pose.covariance;
+    let r = if measurement_sigma > 0.0 {
+        Matrix3::identity() * measurement_sigma.powi(2)
+    } else {
+        Matrix3::from_fn(|i, j| c[6 * i + j])
+    };
+    let symmetric = (r - r.transpose()).abs().max() <= 1e-12;
+    if !r.iter().all(|v| v.is_finite())
+        || !symmetric
+        || r.symmetric_eigenvalues().iter().any(|&e| e < -1e-15)
+    {
+        return Err(
+            "position covariance is not a finite symmetric positive semi-definite matrix".into(),
+        );
+    }
+    Ok(Observation {
+        position: z,
+        covariance: r,
+        door: crate::sim::unit(q),
+    })
+}
+
+/// The door's yaw about the vertical from its frame (x along the door, y up, z into it).
+pub fn door_yaw(door: &UnitQuaternion<f64>) -> f64 {
+    let into = door * Vector3::z();
+    into.y.atan2(into.x)
+}
+
+/// The TCP's roll about the door normal relative to a level grasp, as `Sim::world_state`.
+pub fn tcp_roll(door: &UnitQuaternion<f64>, tcp: &UnitQuaternion<f64>) -> f64 {
+    let up_in_door = door.inverse() * (tcp * Vector3::y());
+    (-up_in_door.x).atan2(up_in_door.y)
+}
+
+/// What the belief is made of, as last received.
+#[derive(Clone, Debug, Default)]
+pub struct Inputs {
+    pub joints: Option<[f64; 7]>,
+    pub gripper: Option<f64>,
+    pub tcp: Option<(Vector3<f64>, UnitQuaternion<f64>)>,
+    /// The latest observation's door orientation and its yaw variance.
+    pub door: Option<(UnitQuaternion<f64>, f64)>,
+    /// Handle and hinge angles from door sensing.
+    pub door_angles: Option<(f64, f64)>,
+}
+
+/// The most likely state and its variance per dimension, once every input has come.
+pub fn assemble(
+    inputs: &Inputs,
+    handle: Option<(Vector3<f64>, Matrix3<f64>)>,
+    door_prior_var: f64,
+) -> Option<([f64; world::DIM], [f64; world::DIM])> {
+    let (joints, gripper, (tcp, tcp_rot), (door, yaw_var), (h, hc)) = (
+        inputs.joints?,
+        inputs.gripper?,
+        inputs.tcp?,
+        inputs.door?,
+        handle?,
+    );
+    let mut s = [0.0; world::DIM];
+    let mut v = [0.0; world::DIM];
+    s[world::JOINTS..world::JOINTS + 7].copy_from_slice(&joints);
+    s[world::GRIPPER] = gripper;
+    s[world::TCP..world::TCP + 3].copy_from_slice(tcp.as_slice());
+    s[world::HANDLE..world::HANDLE + 3].copy_from_slice(h.as_slice());
+    for i in 0..3 {
+        v[world::HANDLE + i] = hc[(i, i)];
+    }
+    match inputs.door_angles {
+        Some((handle_angle, hinge_angle)) => {
+            s[world::HANDLE_ANGLE] = handle_angle;
+            s[world::HINGE_ANGLE] = hinge_angle;
+        }
+        None => {
+            v[world::HANDLE_ANGLE] = door_prior_var;
+            v[world::HINGE_ANGLE] = door_prior_var;
+        }
+    }
+    s[world::DOOR_YAW] = door_yaw(&door);
+    v[world::DOOR_YAW] = yaw_var;
+    s[world::TCP_ROLL] = tcp_roll(&door, &tcp_rot);
+    Some((s, v))
+}
+
+/// The 7 arm joints of `m` by name (`{arm}_joint1..7`), or in order when it names none.
+pub fn arm_joints(m: &JointState, names: &[String]) -> Result<[f64; 7], String> {
+    let mut q = [0.0; 7];
+    if m.name.is_empty() {
+        if m.position.len() != 7 {
+            return Err(format!("{} positions and no names", m.position.len()));
+        }
+        q.copy_from_slice(&m.position);
+    } else {
+        for (qi, name) in q.iter_mut().zip(names) {
+            let i = m
+                .name
+                .iter()
+                .position(|n| n == name)
+                .ok_or_else(|| format!("no joint {name}"))?;
+            *qi = *m
+                .position
+                .get(i)
+                .ok_or_else(|| format!("no position for {name}"))?;
+        }
+    }
+    if q.iter().any(|x| !x.is_finite()) {
+        return Err("a joint position is not finite".into());
+    }
+    Ok(q)
+}
+
+/// The gripper opening: the sum of the finger positions.
+pub fn gripper_opening(m: &JointState) -> Result<f64, String> {
+    if m.position.is_empty() || m.position.iter().any(|x| !x.is_finite()) {
+        return Err("no finite finger positions".into());
+    }
+    Ok(m.position.iter().sum())
+}
+
+/// The node's parameters.
+pub fn declared() -> Vec<Declared> {
+    use ParameterValue::{Double, Integer, String as S};
+    let name = |n: &'static str, v: &str| Declared {
+        name: n,
+        default: S(v.into()),
+        check: params::absolute_name,
+    };
+    vec![
+        Declared {
+            name: "arm_id",
+            default: S("panda".into()),
+            check: params::any,
+        },
+        Declared {
+            name: "estimator",
+            default: S("kalman".into()),
+            check: |v| match v {
+                ParameterValue::String(s) if s == "kalman" || s == "protocol" => Ok(()),
+                _ => Err("must be kalman or protocol".into()),
+            },
+        },
+        Declared {
+            name: "process_noise",
+            default: Double(1e-6),
+            check: params::non_negative,
+        },
+        Declared {
+            name: "action_noise",
+            default: Double(0.05),
+            check: params::non_negative,
+        },
+        Declared {
+            name: "measurement_sigma",
+            default: Double(0.0),
+            check: params::non_negative,
+        },
+        Declared {
+            name: "protocol_max_observations",
+            default: Integer(256),
+            check: |v| match v {
+                ParameterValue::Integer(n) if *n >= 1 => Ok(()),
+                _ => Err("must be an integer >= 1".into()),
+            },
+        },
+        Declared {
+            name: "rate",
+            default: Double(0.0),
+            check: params::non_negative,
+        },
+        Declared {
+            name: "door_prior_sigma",
+            default: Double(1.0),
+            check: params::non_negative,
+        },
+        Declared {
+            name: "door_state_topic",
+            default: S(String::new()),
+            check: |v| match v {
+                ParameterValue::String(s) if s.is_empty() => Ok(()),
+                _ => params::absolute_name(v).map_err(|e| format!("{e}, or empty")),
+            },
+        },
+        name("joint_states_topic", "/franka/joint_states"),
+        name(
+            "current_pose_topic",
+            "/franka_robot_state_broadcaster/current_pose",
+        ),
+        name("gripper_joint_states_topic", "/franka_gripper/joint_states"),
+        name("handle_pose_topic", "/reskill/perception/handle_pose"),
+        name("skill_events_topic", "/reskill/skill_events"),
+        name("belief_topic", "/reskill/belief"),
+    ]
+}
+
+pub struct EstimatorNode {
+    node: Node,
+    filter: HandleFilter,
+    inputs: Inputs,
+    joint_names: Vec<String>,
+    measurement_sigma: f64,
+    door_prior_var: f64,
+    period_ns: i64,
+    last_published_ns: Option<i64>,
+    joint_states: Subscription<JointState>,
+    current_pose: Subscription<PoseStamped>,
+    gripper: Subscription<JointState>,
+    handle_pose: Subscription<PoseWithCovarianceStamped>,
+    skill_events: Subscription<SkillEvent>,
+    door_state: Option<Subscription<WorldState>>,
+    belief: Publisher<Belief>,
+    frame_id: String,
+    /// The inputs refused so far, each logged the first time: a stream of bad input does not
+    /// flood rosout.
+    refused: std::collections::BTreeSet<&'static str>,
+}
+
+impl EstimatorNode {
+    pub fn new(values: Values) -> anyhow::Result<Self> {
+        let mode = match values.string("estimator").as_str() {
+            "protocol" => Mode::Protocol,
+            _ => Mode::Kalman,
+        };
+        let filter = HandleFilter::new(
+            mode,
+            values.double("process_noise"),
+            values.double("action_noise").powi(2),
+            values.integer("protocol_max_observations") as u64,
+        );
+        let context = ros::context()?;
+        let mut node = ros::node(&context, NODE, &values, read_at_start)?;
+        let qos = ros::reliable(100);
+        let s = |n: &str| values.string(n);
+        let joint_states = subscribe(
+            &mut node,
+            &s("joint_states_topic"),
+            JointState::type_name(),
+            qos.clone(),
+        )?;
+        let current_pose = subscribe(
+            &mut node,
+            &s("current_pose_topic"),
+            PoseStamped::type_name(),
+            qos.clone(),
+        )?;
+        let gripper = subscribe(
+            &mut node,
+            &s("gripper_joint_states_topic"),
+            JointState::type_name(),
+            qos.clone(),
+        )?;
+        let handle_pose = subscribe(
+            &mut node,
+            &s("handle_pose_topic"),
+            PoseWithCovarianceStamped::type_name(),
+            qos.clone(),
+        )?;
+        let skill_events = subscribe(
+            &mut node,
+            &s("skill_events_topic"),
+            SkillEvent::type_name(),
+            qos.clone(),
+        )?;
+        let door_state = match s("door_state_topic") {
+            t if t.is_empty() => None,
+            t => Some(subscribe(
+                &mut node,
+                &t,
+                WorldState::type_name(),
+                qos.clone(),
+            )?),
+        };
+        let belief = advertise(&mut node, &s("belief_topic"), Belief::type_name(), qos)?;
+        ros::spin(&mut node)?;
+        let arm = s("arm_id");
+        let rate = values.double("rate");
+        let me = EstimatorNode {
+            node,
+            filter,
+            inputs: Inputs::default(),
+            joint_names: (1..=7).map(|i| format!("{arm}_joint{i}")).collect(),
+            measurement_sigma: values.double("measurement_sigma"),
+            door_prior_var: values.double("door_prior_sigma").powi(2),
+            period_ns: if rate > 0.0 { (1e9 / rate) as i64 } else { 0 },
+            last_published_ns: None,
+            joint_states,
+            current_pose,
+            gripper,
+            handle_pose,
+            skill_events,
+            door_state,
+            belief,
+            frame_id: format!("{arm}_link0"),
+            refused: Default::default(),
+        };
+        me.log(
+            LogLevel::Info,
+            &format!(
+                "estimating in {} mode; handle and hinge angles {}",
+                values.string("estimator"),
+                match values.string("door_state_topic") {
+                    t if t.is_empty() => "unknown (no door sensing)".to_string(),
+                    t => format!("from {t}"),
+                }
+            ),
+        );
+        Ok(me)
+    }
+
+    fn log(&self, level: LogLevel, msg: &str) {
+        ros::log(&self.node, Time::now(), level, msg);
+    }
+
+    fn refuse(&mut self, what: &'static str, why: String) {
+        if self.refused.insert(what) {
+            self.log(LogLevel::Warn, &format!("{what} refused: {why}"));
+        }
+    }
+
+    /// Runs until `stop` is set (SIGINT or SIGTERM).
+    pub fn run(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
+        while !stop.load(Ordering::Relaxed) {
+            if !self.serve() {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+        self.log(LogLevel::Info, "stopping");
+        Ok(())
+    }
+
+    /// Takes what has arrived; whether anything had.
+    fn serve(&mut self) -> bool {
+        let mut any = false;
+        while let Ok(Some((e, _))) = self.skill_events.take() {
+            any = true;
+            if e.is_task_start() {
+                self.filter.restart();
+            } else if e.is_action() {
+                self.filter.action();
+            }
+        }
+        while let Ok(Some((m, _))) = self.handle_pose.take() {
+            any = true;
+            match observation(&m, self.measurement_sigma) {
+                Ok(o) => {
+                    self.filter
+                        .observe(o.position, o.covariance, m.header.stamp.to_nanos());
+                    self.inputs.door = Some((o.door, m.pose.covariance[35]));
+                }
+                Err(why) => self.refuse("handle observation", why),
+            }
+        }
+        while let Ok(Some((m, _))) = self.gripper.take() {
+            any = true;
+            match gripper_opening(&m) {
+                Ok(g) => self.inputs.gripper = Some(g),
+                Err(why) => self.refuse("gripper joint state", why),
+            }
+        }
+        while let Ok(Some((m, _))) = self.current_pose.take() {
+            any = true;
+            let (p, o) = (&m.pose.position, &m.pose.orientation);
+            let q = Quaternion::new(o.w, o.x, o.y, o.z);
+            let t = Vector3::new(p.x, p.y, p.z);
+            if t.iter().chain(q.coords.iter()).all(|v| v.is_finite()) && q.norm() > 0.5 {
+                self.inputs.tcp = Some((t, crate::sim::unit(q)));
+                if !m.header.frame_id.is_empty() {
+                    self.frame_id = m.header.frame_id;
+                }
+            } else {
+                self.refuse("current pose", "not a finite pose".into());
+            }
+        }
+        if let Some(door_state) = &self.door_state {
+            let mut latest = None;
+            while let Ok(Some((w, _))) = door_state.take() {
+                latest = Some(w);
+            }
+            if let Some(w) = latest {
+                any = true;
+                let (a, h) = (w.state[world::HANDLE_ANGLE], w.state[world::HINGE_ANGLE]);
+                if a.is_finite() && h.is_finite() {
+                    self.inputs.door_angles = Some((a, h));
+                }
+            }
+        }
+        while let Ok(Some((m, _))) = self.joint_states.take() {
+            any = true;
+            match arm_joints(&m, &self.joint_names) {
+                Ok(q) => {
+                    self.inputs.joints = Some(q);
+                    self.publish(m.header.stamp);
+                }
+                Err(why) => self.refuse("joint state", why),
+            }
+        }
+        any
+    }
+
+    /// Publishes the belief stamped `stamp` (the joint state's), at most once per period.
+    fn publish(&mut self, stamp: Time) {
+        let ns = stamp.to_nanos();
+        if self
+            .last_published_ns
+            .is_some_and(|last| ns >= last && ns - last < self.period_ns)
+        {
+            return;
+        }
+        let handle = self.filter.estimate();
+        let Some((state, variance)) = assemble(&self.inputs, handle, self.door_prior_var) else {
+            return;
+        };
+        let hc = handle.map(|(_, c)| c).unwrap_or_default();
+        let mut handle_covariance = [0.0; 9];
+        for i in 0..3 {
+            for j in 0..3 {
+                handle_covariance[3 * i + j] = hc[(i, j)];
+            }
+        }
+        let belief = Belief {
+            header: Header {
+                stamp,
+                frame_id: self.frame_id.clone(),
+            },
+            names: world::NAMES.map(str::to_string),
+            state,
+            variance,
+            handle_covariance,
+            observations: self.filter.observations().min(u32::MAX as u64) as u32,
+            actions: self.filter.actions(),
+        };
+        if self.belief.publish(belief).is_ok() {
+            self.last_published_ns = Some(ns);
+        }
+    }
+}
+
+/// `reskill_state_estimator [--params FILE] [--ros-args -p name:=value ...]`.
+pub fn main(args: impl IntoIterator<Item = String>) -> anyhow::Result<()> {
+    let cl = params::CommandLine::parse(args)?;
+    let values = params::resolve(NODE, &declared(), &cl)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("signal handler")?;
+    EstimatorNode::new(values)?.run(&stop)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use reskill::estimator::SimulatedEstimator;
+
+    const SIGMA: f64 = 0.02;
+
+    fn r() -> Matrix3<f64> {
+        Matrix3::identity() * SIGMA * SIGMA
+    }
+
+    #[test]
+    fn the_kalman_variance_shrinks_as_one_over_n() {
+        let mut f = HandleFilter::new(Mode::Kalman, 0.0, 0.0, 1);
+        let z = Vector3::new(0.6, 0.0, 0.8);
+        for n in 1..=50u32 {
+            f.observe(z, r(), n as i64 * 100_000_000);
+            let (_, p) = f.estimate().unwrap();
+            let expected = SIGMA * SIGMA / n as f64;
+            assert!((p[(0, 0)] / expected - 1.0).abs() < 1e-9, "n {n}");
+        }
+        // Process noise, or an action's, lets it follow a handle that moved (turned, pulled).
+        let follow = |q: f64, action: f64| {
+            let mut f = HandleFilter::new(Mode::Kalman, q, action, 1);
+            for n in 0..100 {
+                if n == 50 {
+                    f.action();
+                }
+                let z = if n < 50 { z } else { z + Vector3::x() * 0.03 };
+                f.observe(z, r(), n * 100_000_000);
+            }
+            f.estimate().unwrap().0.x
+        };
+        assert!(follow(0.0, 0.0) < 0.616);
+        assert!(follow(1e-3, 0.0) > 0.629);
+        assert!(follow(0.0, 0.05f64.powi(2)) > 0.629);
+    }
+
+    #[test]
+    fn protocol_mode_halves_sigma_per_action() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let perception = SimulatedEstimator::new(SIGMA);
+        let truth = Vector3::new(0.6, 0.05, 0.8);
+        let mut f = HandleFilter::new(Mode::Protocol, 1e-3, 1e-3, 256);
+        for k in 0..4u32 {
+            assert_eq!(f.actions(), k);
+            assert_eq!(f.window(), 4u64.pow(k));
+            // Twice the window: the estimate is held once it has its observations.
+            for n in 0..2 * f.window() {
+                f.observe(perception.estimate(&truth, &mut rng), r(), n as i64);
+            }
+            let (_, p) = f.estimate().unwrap();
+            let sigma = p[(0, 0)].sqrt();
+            assert!(
+                (sigma * 2f64.powi(k as i32) / SIGMA - 1.0).abs() < 1e-9,
+                "k {k}: {sigma}"
+            );
+            f.action();
+            assert!(f.estimate().is_none(), "a fresh estimate after an action");
+        }
+        f.restart();
+        assert_eq!((f.actions(), f.window()), (0, 1));
+    }
+
+    #[test]
+    fn protocol_estimates_have_the_protocols_spread() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        // The sim's perception: constant sigma.
+        let perception = SimulatedEstimator::new(SIGMA);
+        let truth = Vector3::new(0.6, 0.05, 0.8);
+        let mut errors = vec![Vec::new(); 3];
+        for _ in 0..2000 {
+            let mut f = HandleFilter::new(Mode::Protocol, 0.0, 0.0, 256);
+            for e in errors.iter_mut() {
+                for n in 0..f.window() {
+                    f.observe(perception.estimate(&truth, &mut rng), r(), n as i64);
+                }
+                e.push(f.estimate().unwrap().0.x - truth.x);
+                f.action();
+            }
+        }
+        for (k, e) in errors.iter().enumerate() {
+            let sd = (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt();
+            let expected = SIGMA / 2f64.powi(k as i32);
+            assert!((sd / expected - 1.0).abs() < 0.08, "k {k}: sd {sd}");
+        }
+    }
+
+    #[test]
+    fn the_door_angles_match_the_sims() {
+        let facing =
+            UnitQuaternion::from_basis_unchecked(&[Vector3::y(), Vector3::z(), Vector3::x()]);
+        let yaw = 0.1;
+        let door = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * facing;
+        assert!((door_yaw(&door) - yaw).abs() < 1e-12);
+        assert!(
+            (door.angle_to(&reskill::features::door_rotation(yaw))).abs() < 1e-12,
+            "the features' door frame"
+        );
+        // A TCP rolled by 0.3 rad about the door normal.
+        let normal = nalgebra::Unit::new_normalize(door * Vector3::z());
+        let tcp = UnitQuaternion::from_axis_angle(&normal, 0.3) * door;
+        assert!((tcp_roll(&door, &tcp) - 0.3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_state_waits_for_every_input_and_flags_unknown_angles() {
+        let mut inputs = Inputs {
+            joints: Some([0.1; 7]),
+            gripper: Some(0.08),
+            tcp: Some((Vector3::new(0.4, 0.0, 0.6), UnitQuaternion::identity())),
+            door: None,
+            door_angles: None,
+        };
+        let handle = Some((Vector3::new(0.6, 0.0, 0.8), r()));
+        assert!(assemble(&inputs, handle, 1.0).is_none());
+        inputs.door = Some((UnitQuaternion::identity(), 0.0));
+        let (s, v) = assemble(&inputs, handle, 1.0).unwrap();
+        assert_eq!(&s[11..14], &[0.6, 0.0, 0.8]);
+        assert_eq!((s[world::HINGE_ANGLE], v[world::HINGE_ANGLE]), (0.0, 1.0));
+        assert_eq!(v[world::HANDLE], SIGMA * SIGMA);
+        inputs.door_angles = Some((0.2, 0.1));
+        let (s, v) = assemble(&inputs, handle, 1.0).unwrap();
+        assert_eq!((s[world::HANDLE_ANGLE], v[world::HANDLE_ANGLE]), (0.2, 0.0));
+    }
+
+    #[test]
+    fn bad_observations_are_refused() {
+        let mut m = PoseWithCovarianceStamped::default();
+        m.pose.pose.position.x = f64::NAN;
+        assert!(observation(&m, 0.0).unwrap_err().contains("not finite"));
+        m.pose.pose.position.x = 0.5;
+        m.pose.covariance[0] = -1.0;
+        assert!(observation(&m, 0.0).unwrap_err().contains("positive"));
+        // A measurement sigma stands in for the message's covariance.
+        assert_eq!(observation(&m, 0.01).unwrap().covariance[(0, 0)], 1e-4);
+        m.pose.pose.orientation.w = 2.0;
+        assert!(observation(&m, 0.01).unwrap_err().contains("unit"));
+    }
+}
