@@ -8,7 +8,6 @@ use crate::model_watch::{ModelWatch, advertise, describe, read_at_start, subscri
 use crate::monitor::{finite_state, judge};
 use crate::params::{self, Declared, Get, Values};
 use crate::ros;
-use anyhow::Context as _;
 use reskill::cluster::FailureModes;
 use reskill::features::features;
 use reskill::precondition::Chain;
@@ -20,7 +19,6 @@ use reskill_msgs::reskill_msgs::{
 use reskill_msgs::{RosService, RosType};
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Node, ParameterValue, Publisher, Server, ServiceMapping, Subscription};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -233,16 +231,6 @@ impl ClassifierNode {
             }
         }
     }
-}
-
-/// `reskill_failure_classifier [--model FILE] [--params FILE] [--ros-args -p name:=value ...]`.
-pub fn main(args: impl IntoIterator<Item = String>) -> anyhow::Result<()> {
-    let cl = crate::model_watch::command_line(args)?;
-    let values = params::resolve(NODE, &declared(), &cl)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("signal handler")?;
-    ClassifierNode::new(values)?.run(&stop)
 }
 
 #[cfg(test)]

@@ -28,7 +28,6 @@
 use crate::model_watch::{advertise, read_at_start, subscribe};
 use crate::params::{self, Declared, Get, Values};
 use crate::ros;
-use anyhow::Context as _;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use reskill::world;
 use reskill_msgs::RosType;
@@ -39,7 +38,6 @@ use reskill_msgs::sensor_msgs::JointState;
 use reskill_msgs::std_msgs::Header;
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Node, ParameterValue, Publisher, Subscription};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -618,16 +616,6 @@ impl EstimatorNode {
             self.last_published_ns = Some(ns);
         }
     }
-}
-
-/// `reskill_state_estimator [--params FILE] [--ros-args -p name:=value ...]`.
-pub fn main(args: impl IntoIterator<Item = String>) -> anyhow::Result<()> {
-    let cl = params::CommandLine::parse(args)?;
-    let values = params::resolve(NODE, &declared(), &cl)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("signal handler")?;
-    EstimatorNode::new(values)?.run(&stop)
 }
 
 #[cfg(test)]

@@ -7,7 +7,6 @@
 use crate::model_watch::{ModelWatch, advertise, describe, read_at_start, subscribe};
 use crate::params::{self, Declared, Get, Values};
 use crate::ros;
-use anyhow::Context as _;
 use reskill::precondition::{Chain, HOLDS_AT};
 use reskill::world::{self, WorldState};
 use reskill_msgs::RosType;
@@ -15,7 +14,6 @@ use reskill_msgs::builtin_interfaces::Time;
 use reskill_msgs::reskill_msgs::{Belief, SymbolicState};
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Node, ParameterValue, Publisher, Subscription};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -201,16 +199,6 @@ impl MonitorNode {
             }
         }
     }
-}
-
-/// `reskill_precondition_monitor [--model FILE] [--params FILE] [--ros-args -p name:=value ...]`.
-pub fn main(args: impl IntoIterator<Item = String>) -> anyhow::Result<()> {
-    let cl = crate::model_watch::command_line(args)?;
-    let values = params::resolve(NODE, &declared(), &cl)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("signal handler")?;
-    MonitorNode::new(values)?.run(&stop)
 }
 
 #[cfg(test)]

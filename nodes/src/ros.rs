@@ -119,3 +119,28 @@ pub fn log(node: &Node, stamp: Time, level: LogLevel, msg: &str) {
     node.rosout_raw(stamp, level, node.base_name(), msg, file!(), "", line!());
     eprintln!("[{}] {msg}", node.base_name());
 }
+
+/// A node's `main`: its parameters from the command line `cl`, SIGINT and SIGTERM to stop, then
+/// `run`. Whatever goes wrong ends the process with status 2 and says what it was.
+pub fn main(
+    node: &str,
+    declared: &[crate::params::Declared],
+    cl: Result<crate::params::CommandLine, crate::params::ParamError>,
+    run: impl FnOnce(Values, &AtomicBool) -> anyhow::Result<()>,
+) -> std::process::ExitCode {
+    let result = (|| -> anyhow::Result<()> {
+        let values = crate::params::resolve(node, declared, &cl?)?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+            .map_err(|e| anyhow::anyhow!("signal handler: {e}"))?;
+        run(values, &stop)
+    })();
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{node}: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}

@@ -34,7 +34,6 @@ use ros2_client::ros2::LogLevel;
 use ros2_client::{
     Node, ParameterValue, Publisher, RmwRequestId, Server, ServiceMapping, Subscription,
 };
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -829,15 +828,4 @@ fn start_episode(
             start_ns,
         },
     ))
-}
-
-/// `reskill_sim [--params FILE] [--ros-args -p name:=value ...]`.
-pub fn main(args: impl IntoIterator<Item = String>) -> anyhow::Result<()> {
-    let cl = params::CommandLine::parse(args)?;
-    let values = params::resolve(NODE, &declared(), &cl)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("signal handler")?;
-    let mut node = SimNode::new(values)?;
-    node.run(&stop)
 }

@@ -399,13 +399,3 @@ impl TrainerNode {
         );
     }
 }
-
-/// `reskill_recovery_trainer [--params FILE] [--ros-args -p name:=value ...]`.
-pub fn main(args: impl IntoIterator<Item = String>) -> anyhow::Result<()> {
-    let cl = params::CommandLine::parse(args)?;
-    let values = params::resolve(NODE, &declared(), &cl)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))?;
-    TrainerNode::new(values)?.run(&stop)
-}

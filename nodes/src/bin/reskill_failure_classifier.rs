@@ -1,11 +1,15 @@
 //! The failure classifier as a ROS 2 node (see `reskill_nodes::classifier`).
+//!
+//! `reskill_failure_classifier [--model FILE] [--params FILE] [--ros-args -p name:=value ...]`
+
+use reskill_nodes::{classifier, model_watch, ros};
 
 fn main() -> std::process::ExitCode {
-    match reskill_nodes::classifier::main(std::env::args().skip(1)) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("reskill_failure_classifier: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    let cl = model_watch::command_line(std::env::args().skip(1));
+    ros::main(
+        classifier::NODE,
+        &classifier::declared(),
+        cl,
+        |values, stop| classifier::ClassifierNode::new(values)?.run(stop),
+    )
 }

@@ -1,11 +1,12 @@
 //! The precondition monitor as a ROS 2 node (see `reskill_nodes::monitor`).
+//!
+//! `reskill_precondition_monitor [--model FILE] [--params FILE] [--ros-args -p name:=value ...]`
+
+use reskill_nodes::{model_watch, monitor, ros};
 
 fn main() -> std::process::ExitCode {
-    match reskill_nodes::monitor::main(std::env::args().skip(1)) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("reskill_precondition_monitor: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    let cl = model_watch::command_line(std::env::args().skip(1));
+    ros::main(monitor::NODE, &monitor::declared(), cl, |values, stop| {
+        monitor::MonitorNode::new(values)?.run(stop)
+    })
 }

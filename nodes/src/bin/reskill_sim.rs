@@ -1,11 +1,12 @@
 //! The simulated Panda and door as a ROS 2 node (see `reskill_nodes::sim`).
+//!
+//! `reskill_sim [--params FILE] [--ros-args -p name:=value ...]`
+
+use reskill_nodes::{params, ros, sim};
 
 fn main() -> std::process::ExitCode {
-    match reskill_nodes::sim::main(std::env::args().skip(1)) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("reskill_sim: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    let cl = params::CommandLine::parse(std::env::args().skip(1));
+    ros::main(sim::NODE, &sim::declared(), cl, |values, stop| {
+        sim::SimNode::new(values)?.run(stop)
+    })
 }

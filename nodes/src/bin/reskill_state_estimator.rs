@@ -1,11 +1,15 @@
 //! The state estimator as a ROS 2 node (see `reskill_nodes::estimator`).
+//!
+//! `reskill_state_estimator [--params FILE] [--ros-args -p name:=value ...]`
+
+use reskill_nodes::{estimator, params, ros};
 
 fn main() -> std::process::ExitCode {
-    match reskill_nodes::estimator::main(std::env::args().skip(1)) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("reskill_state_estimator: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    let cl = params::CommandLine::parse(std::env::args().skip(1));
+    ros::main(
+        estimator::NODE,
+        &estimator::declared(),
+        cl,
+        |values, stop| estimator::EstimatorNode::new(values)?.run(stop),
+    )
 }
