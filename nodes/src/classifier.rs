@@ -63,21 +63,16 @@ pub fn classify(
 /// The node's parameters.
 pub fn declared() -> Vec<Declared> {
     use ParameterValue::String as S;
-    let name = |n: &'static str, v: &str| Declared {
-        name: n,
-        default: S(v.into()),
-        check: params::absolute_name,
-    };
     vec![
         Declared {
             name: "model",
             default: S(String::new()),
             check: params::any,
         },
-        name("model_topic", "/reskill/model"),
-        name("symbolic_state_topic", "/reskill/symbolic_state"),
-        name("failure_mode_topic", "/reskill/failure_mode"),
-        name("classify_service", "/reskill/classify_failure"),
+        params::ros_name("model_topic", "/reskill/model"),
+        params::ros_name("symbolic_state_topic", "/reskill/symbolic_state"),
+        params::ros_name("failure_mode_topic", "/reskill/failure_mode"),
+        params::ros_name("classify_service", "/reskill/classify_failure"),
     ]
 }
 

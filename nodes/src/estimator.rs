@@ -304,11 +304,6 @@ pub fn gripper_opening(m: &JointState) -> Result<f64, String> {
 /// The node's parameters.
 pub fn declared() -> Vec<Declared> {
     use ParameterValue::{Double, Integer, String as S};
-    let name = |n: &'static str, v: &str| Declared {
-        name: n,
-        default: S(v.into()),
-        check: params::absolute_name,
-    };
     vec![
         Declared {
             name: "arm_id",
@@ -364,15 +359,15 @@ pub fn declared() -> Vec<Declared> {
                 _ => params::absolute_name(v).map_err(|e| format!("{e}, or empty")),
             },
         },
-        name("joint_states_topic", "/franka/joint_states"),
-        name(
+        params::ros_name("joint_states_topic", "/franka/joint_states"),
+        params::ros_name(
             "current_pose_topic",
             "/franka_robot_state_broadcaster/current_pose",
         ),
-        name("gripper_joint_states_topic", "/franka_gripper/joint_states"),
-        name("handle_pose_topic", "/reskill/perception/handle_pose"),
-        name("skill_events_topic", "/reskill/skill_events"),
-        name("belief_topic", "/reskill/belief"),
+        params::ros_name("gripper_joint_states_topic", "/franka_gripper/joint_states"),
+        params::ros_name("handle_pose_topic", "/reskill/perception/handle_pose"),
+        params::ros_name("skill_events_topic", "/reskill/skill_events"),
+        params::ros_name("belief_topic", "/reskill/belief"),
     ]
 }
 

@@ -77,20 +77,15 @@ pub fn finite_state(s: &[f64]) -> Result<(), String> {
 /// The node's parameters.
 pub fn declared() -> Vec<Declared> {
     use ParameterValue::String as S;
-    let name = |n: &'static str, v: &str| Declared {
-        name: n,
-        default: S(v.into()),
-        check: params::absolute_name,
-    };
     vec![
         Declared {
             name: "model",
             default: S(String::new()),
             check: params::any,
         },
-        name("model_topic", "/reskill/model"),
-        name("belief_topic", "/reskill/belief"),
-        name("symbolic_state_topic", "/reskill/symbolic_state"),
+        params::ros_name("model_topic", "/reskill/model"),
+        params::ros_name("belief_topic", "/reskill/belief"),
+        params::ros_name("symbolic_state_topic", "/reskill/symbolic_state"),
     ]
 }
 

@@ -13,6 +13,15 @@ pub struct Declared {
     pub check: fn(&ParameterValue) -> Result<(), String>,
 }
 
+/// A parameter holding an absolute ROS name (a topic, service or action), `default` unless set.
+pub fn ros_name(name: &'static str, default: &str) -> Declared {
+    Declared {
+        name,
+        default: ParameterValue::String(default.into()),
+        check: absolute_name,
+    }
+}
+
 /// Accepts any value of the declared type.
 pub fn any(_: &ParameterValue) -> Result<(), String> {
     Ok(())

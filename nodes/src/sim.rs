@@ -49,11 +49,6 @@ const SHOULDER_Z: f64 = 0.333;
 /// The node's parameters, with franka_ros2's names as the defaults.
 pub fn declared() -> Vec<Declared> {
     use ParameterValue::{Double, Integer, String as S};
-    let name = |n: &'static str, v: &str| Declared {
-        name: n,
-        default: S(v.into()),
-        check: params::absolute_name,
-    };
     vec![
         Declared {
             name: "arm_id",
@@ -116,24 +111,24 @@ pub fn declared() -> Vec<Declared> {
                 ),
             },
         },
-        name("joint_states_topic", "/franka/joint_states"),
-        name(
+        params::ros_name("joint_states_topic", "/franka/joint_states"),
+        params::ros_name(
             "current_pose_topic",
             "/franka_robot_state_broadcaster/current_pose",
         ),
-        name(
+        params::ros_name(
             "desired_pose_topic",
             "/franka_robot_state_broadcaster/last_desired_pose",
         ),
-        name(
+        params::ros_name(
             "equilibrium_pose_topic",
             "/cartesian_impedance_example_controller/equilibrium_pose",
         ),
-        name("gripper_namespace", "/franka_gripper"),
-        name("robot_description_topic", "/robot_description"),
-        name("handle_pose_topic", "/reskill/perception/handle_pose"),
-        name("world_state_topic", "/reskill/sim/world_state"),
-        name("reset_service", "/reskill/sim/reset"),
+        params::ros_name("gripper_namespace", "/franka_gripper"),
+        params::ros_name("robot_description_topic", "/robot_description"),
+        params::ros_name("handle_pose_topic", "/reskill/perception/handle_pose"),
+        params::ros_name("world_state_topic", "/reskill/sim/world_state"),
+        params::ros_name("reset_service", "/reskill/sim/reset"),
     ]
 }
 

@@ -33,11 +33,6 @@ pub const NODE: &str = "reskill_recovery_trainer";
 
 pub fn declared() -> Vec<Declared> {
     use ParameterValue::String as S;
-    let name = |n: &'static str, v: &str| Declared {
-        name: n,
-        default: S(v.into()),
-        check: params::absolute_name,
-    };
     vec![
         Declared {
             name: "model",
@@ -54,10 +49,10 @@ pub fn declared() -> Vec<Declared> {
             default: S(String::new()),
             check: params::any,
         },
-        name("action", "/reskill/train_recoveries"),
-        name("load_model_service", "/reskill/load_model"),
-        name("model_topic", "/reskill/model"),
-        name("progress_topic", "/reskill/training_progress"),
+        params::ros_name("action", "/reskill/train_recoveries"),
+        params::ros_name("load_model_service", "/reskill/load_model"),
+        params::ros_name("model_topic", "/reskill/model"),
+        params::ros_name("progress_topic", "/reskill/training_progress"),
     ]
 }
 
