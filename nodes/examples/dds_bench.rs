@@ -29,22 +29,23 @@ fn sim(rtf: &str) -> anyhow::Result<NodeProcess> {
     )?)
 }
 
+/// A node named `name` with a sim client whose robot state has arrived.
+fn client(name: &str) -> anyhow::Result<(ros2_client::Node, SimEpisodes)> {
+    let context = ros::context()?;
+    let mut node = ros::node(&context, name, &Default::default(), |_, _| Ok(()))?;
+    ros::spin(&mut node)?;
+    let mut sim = SimEpisodes::new(&mut node)?;
+    sim.robot.connect(Duration::from_secs(20))?;
+    Ok((node, sim))
+}
+
 fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 fn latency(n: usize) -> anyhow::Result<()> {
     let _sim = sim("1.0")?;
-    let context = ros::context()?;
-    let mut node = ros::node(
-        &context,
-        "reskill_latency_bench",
-        &Default::default(),
-        |_, _| Ok(()),
-    )?;
-    ros::spin(&mut node)?;
-    let mut sim = SimEpisodes::new(&mut node)?;
-    sim.robot.connect(Duration::from_secs(20))?;
+    let (mut node, sim) = client("reskill_latency_bench")?;
     let qos = ros::reliable(100);
     let eq = node
         .create_topic(
@@ -124,16 +125,7 @@ fn speed(n: u64) -> anyhow::Result<()> {
         .count();
     let in_process = t.elapsed().as_secs_f64();
     let _sim = sim("0.0")?;
-    let context = ros::context()?;
-    let mut node = ros::node(
-        &context,
-        "reskill_speed_bench",
-        &Default::default(),
-        |_, _| Ok(()),
-    )?;
-    ros::spin(&mut node)?;
-    let mut sim = SimEpisodes::new(&mut node)?;
-    sim.robot.connect(Duration::from_secs(20))?;
+    let (_node, mut sim) = client("reskill_speed_bench")?;
     let t = Instant::now();
     let mut dds = 0;
     for i in 0..n {
