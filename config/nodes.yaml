@@ -37,3 +37,36 @@ reskill_failure_classifier:
     symbolic_state_topic: /reskill/symbolic_state
     failure_mode_topic: /reskill/failure_mode
     classify_service: /reskill/classify_failure
+
+reskill_skill_executor:
+  ros__parameters:
+    model: ""                      # as the monitor's
+    scene: ""                      # scene file; empty: config/scene.yaml
+    skills: ""                     # skills file; empty: config/skills.yaml
+    handle: ""                     # the handle the skills are anchored on; empty: the scene's default
+    arm_id: panda
+    estimator: kalman              # as the state estimator's: protocol waits for 4^actions observations
+    protocol_max_observations: 256 # as the state estimator's
+    max_skills: 10                 # skills per task without a model (else the model's evaluation limit)
+    judgement_timeout: 10.0        # wall s to wait for a belief, symbolic state or failure mode
+    action: /reskill/execute_task
+    model_topic: /reskill/model
+    belief_topic: /reskill/belief
+    symbolic_state_topic: /reskill/symbolic_state
+    failure_mode_topic: /reskill/failure_mode
+    skill_events_topic: /reskill/skill_events
+    reset_service: /reskill/sim/reset   # used by goals with reset (the sim only)
+    joint_states_topic: /franka/joint_states
+    current_pose_topic: /franka_robot_state_broadcaster/current_pose
+    equilibrium_pose_topic: /cartesian_impedance_example_controller/equilibrium_pose
+    gripper_namespace: /franka_gripper
+
+reskill_recovery_trainer:
+  ros__parameters:
+    model: ""                      # a model file to announce at start; empty: none
+    scene: ""
+    skills: ""
+    action: /reskill/train_recoveries
+    load_model_service: /reskill/load_model
+    model_topic: /reskill/model
+    progress_topic: /reskill/training_progress

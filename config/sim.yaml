@@ -5,7 +5,7 @@ reskill_sim:
     arm_id: panda                # franka_ros2's arm_id: joint and link names are {arm_id}_*
     real_time_factor: 1.0        # 1: like hardware; 0: as fast as the commander keeps up
     lockstep_period: 0.02        # at factor 0, never step this far (s) past the last stamped command
-    lockstep_timeout: 1.0        # ... unless none has come for this long (wall s): then run free
+    lockstep_timeout: 1.0        # ... unless none has come for this long (wall s): then run in real time
     perception_rate: 10.0        # handle observations per second of sim time
     scene: ""                    # scene file; empty: config/scene.yaml
     handle: ""                   # handle variant; empty: the scene's default

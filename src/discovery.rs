@@ -91,7 +91,7 @@ fn run_episode(
                 None => break,
             }
         };
-        task.run_nominal(&mut sim, skill, &belief);
+        let Ok(()) = task.run_nominal(&mut sim, skill, &belief);
         out.attempts[skill] += 1;
         let truth = sim.world_state();
         let reached = if skill + 1 == k {

@@ -135,8 +135,7 @@ pub fn run_open_loop(
     let mut failure = None;
     for skill in &skills.nominal {
         let start = sim.world_state();
-        // The in-process simulator never loses its link, so execution cannot fail here.
-        let _ = skills::execute(&mut sim, skill, &frame, &skills.timing, &scene.gripper);
+        let Ok(()) = skills::execute(&mut sim, skill, &frame, &skills.timing, &scene.gripper);
         let end = sim.world_state();
         if failure.is_none() {
             failure = stage_failure(&sim, &skill.name).map(|kind| Failure {

@@ -1,19 +1,14 @@
 //! Evaluation: the paper's protocol (at most `max_skills` skills per episode, the simulated
-//! estimator halving sigma after every action) for the learned recoveries and the baselines.
-//! All strategies but open-loop run the nominal skill of the highest precondition that holds in
-//! the believed state; they differ in what they do when none holds: stop, retry the failed
-//! skill, run one of the paper's hand-engineered recoveries (to a state of the failed skill's
-//! precondition, to the start), run a learned recovery aimed at one of those fixed targets (the
-//! ablations), or the learned recovery the skill graph's value iteration picks (learned). The
-//! learned strategy re-plans: a recovery it has seen fail in an episode leaves that episode's
-//! graph, so the next failure of the same mode gets the next best recovery instead.
+//! estimator halving sigma after every action) for the learned recoveries and the baselines,
+//! each strategy's choices made by its `policy`.
 //! Every strategy meets the same door placements and noise draws (episode `i` of seed `s` uses
 //! the same random stream whatever the strategy, and all that check preconditions act alike up
 //! to the first failure), so their differences are paired by episode.
 
 use crate::episode::{FailureKind, episode_rng, stage_failure};
 use crate::estimator::SimulatedEstimator;
-use crate::graph::{GraphError, SkillGraph, Values};
+use crate::graph::{GraphError, Values};
+use crate::policy::{Choice, Policy, Strategy};
 use crate::sim::SimError;
 use crate::stats::{PairedDifference, mean_sd};
 use crate::task::Task;
@@ -24,53 +19,6 @@ use std::collections::BTreeMap;
 
 /// Keeps evaluation's streams apart from training's.
 const EVAL_STREAM: u64 = 0x6576_616c_0000_0000;
-
-/// A high-level strategy.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
-pub enum Strategy {
-    /// On a failure, classify its mode and run the best learned recovery.
-    Learned,
-    /// On a failure, run the last nominal skill again.
-    Retry,
-    /// On a failure, move straight to a state drawn from the failed skill's precondition.
-    RecoverToPrev,
-    /// On a failure, open the gripper and move straight back to the start pose.
-    RecoverToStart,
-    /// On a failure, run the learned recovery to the precondition of the skill that failed.
-    LearnedToPrev,
-    /// On a failure, run the learned recovery to the first skill's precondition.
-    LearnedToStart,
-    /// Stop at the first failure.
-    NoRecovery,
-    /// The three nominal skills on one estimate, no preconditions checked.
-    OpenLoop,
-}
-
-impl Strategy {
-    pub const ALL: [Strategy; 8] = [
-        Strategy::Learned,
-        Strategy::Retry,
-        Strategy::RecoverToPrev,
-        Strategy::RecoverToStart,
-        Strategy::LearnedToPrev,
-        Strategy::LearnedToStart,
-        Strategy::NoRecovery,
-        Strategy::OpenLoop,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Strategy::Learned => "learned",
-            Strategy::Retry => "retry",
-            Strategy::RecoverToPrev => "recover-to-prev",
-            Strategy::RecoverToStart => "recover-to-start",
-            Strategy::LearnedToPrev => "learned-to-prev",
-            Strategy::LearnedToStart => "learned-to-start",
-            Strategy::NoRecovery => "no-recovery",
-            Strategy::OpenLoop => "open-loop",
-        }
-    }
-}
 
 /// An episode's first failure (the first belief in which no precondition holds): its mode by
 /// the model's classifier on the believed state, its kind judged from the true state.
@@ -97,42 +45,15 @@ pub enum EvalError {
     Sim(#[from] SimError),
     #[error("the model's skill graph: {0}")]
     Graph(#[from] GraphError),
+    #[error("{0}")]
+    Policy(String),
 }
 
-/// The learned strategy's high-level policy within one episode: the model's skill graph less
-/// the recoveries that have failed in this episode, solved again after each such failure.
-struct EpisodePlan<'a> {
-    graph: &'a SkillGraph,
-    values: &'a Values,
-    replanned: Option<(SkillGraph, Values)>,
-}
-
-impl<'a> EpisodePlan<'a> {
-    fn new(graph: &'a SkillGraph, values: &'a Values) -> Self {
-        Self {
-            graph,
-            values,
-            replanned: None,
-        }
-    }
-
-    fn best_recovery(&self, m: usize) -> Option<usize> {
-        self.replanned
-            .as_ref()
-            .map_or(self.values, |(_, v)| v)
-            .best_recovery[m]
-    }
-
-    fn recovery_failed(&mut self, m: usize, j: usize) -> Result<(), GraphError> {
-        let mut graph = match self.replanned.take() {
-            Some((g, _)) => g,
-            None => self.graph.clone(),
-        };
-        graph.remove_recovery(m, j);
-        let values = graph.value_iteration()?;
-        self.replanned = Some((graph, values));
-        Ok(())
-    }
+/// The seed of the simulator episode (`episode_rng`) that evaluation episode `index` of seed
+/// `seed` draws its door placement from: a sim node reset to this seed and `index` meets the
+/// same door.
+pub fn episode_seed(seed: u64) -> u64 {
+    seed ^ EVAL_STREAM
 }
 
 /// Runs one episode of `strategy`; `values` are the model's skill-graph values.
@@ -147,76 +68,41 @@ pub fn run_episode(
     seed: u64,
     index: u64,
 ) -> Result<Outcome, EvalError> {
-    let mut rng = episode_rng(seed ^ EVAL_STREAM, index);
+    let mut rng = episode_rng(episode_seed(seed), index);
     let mut sim = task.new_sim(&mut rng)?;
     let mut est = SimulatedEstimator::new(sigma);
-    let k = task.skills.nominal.len();
     let chain = &model.chain;
+    let k = task.skills.nominal.len();
+    let mut policy = Policy::new(strategy, Some((model, values)), k).map_err(EvalError::Policy)?;
     let mut skills = 0;
-    let mut last = None;
     let mut first_failure = None;
-    let mut plan = EpisodePlan::new(&model.graph, values);
-    // The learned recovery just run, until the next belief shows whether it reached a precondition.
-    let mut recovering: Option<(usize, usize)> = None;
-    if strategy == Strategy::OpenLoop {
-        let belief = task.perceive(&sim, &est, &mut rng);
-        for i in 0..k {
-            task.run_nominal(&mut sim, i, &belief);
+    // Open-loop perceives once and runs every skill on that estimate.
+    let mut open_loop = None;
+    while skills < max_skills && !task.door_open(&sim) {
+        let belief = match (strategy, open_loop) {
+            (Strategy::OpenLoop, Some(b)) => b,
+            _ => task.perceive(&sim, &est, &mut rng),
+        };
+        if strategy == Strategy::OpenLoop {
+            open_loop = Some(belief);
         }
-        skills = k;
-    }
-    while strategy != Strategy::OpenLoop && skills < max_skills && !task.door_open(&sim) {
-        let belief = task.perceive(&sim, &est, &mut rng);
         let applicable = chain.applicable_skill(&belief.state);
-        if let (Some((m, j)), None) = (recovering.take(), applicable) {
-            plan.recovery_failed(m, j)?;
-        }
-        // The skill that failed (the first, if a failure is seen before any ran).
-        let failed = last.unwrap_or(0);
-        if applicable.is_none() && first_failure.is_none() {
-            let kind = last.and_then(|i| stage_failure(&sim, &task.skills.nominal[i].name));
+        if applicable.is_none() && first_failure.is_none() && strategy != Strategy::OpenLoop {
+            let kind = policy
+                .last_nominal()
+                .and_then(|i| stage_failure(&sim, &task.skills.nominal[i].name));
             first_failure = Some(FirstFailure {
                 mode: model.failure_modes.classify(&belief.state),
                 kind: kind.unwrap_or(FailureKind::Other),
             });
         }
-        match applicable {
-            Some(j) => {
-                task.run_nominal(&mut sim, j, &belief);
-                last = Some(j);
-            }
-            None => match strategy {
-                Strategy::NoRecovery | Strategy::OpenLoop => break,
-                Strategy::Retry => task.run_nominal(&mut sim, failed, &belief),
-                Strategy::RecoverToPrev => {
-                    let rho = &chain.preconditions[failed];
-                    task.recover_to_precondition(&mut sim, rho, &belief, &mut rng);
-                }
-                Strategy::RecoverToStart => task.recover_to_start(&mut sim),
-                Strategy::LearnedToPrev | Strategy::LearnedToStart | Strategy::Learned => {
-                    let m = model.failure_modes.classify(&belief.state);
-                    let target = match strategy {
-                        Strategy::LearnedToPrev => Some(failed),
-                        Strategy::LearnedToStart => Some(0),
-                        _ => plan.best_recovery(m),
-                    };
-                    let Some(j) = target else {
-                        break;
-                    };
-                    let Some(theta) = model.recovery((m, j)).predict(
-                        &belief.state,
-                        &model.failure_modes.standardizer,
-                        model.config.recovery.neighbours,
-                    ) else {
-                        break;
-                    };
-                    task.run_recovery(&mut sim, &theta);
-                    if strategy == Strategy::Learned {
-                        recovering = Some((m, j));
-                    }
-                }
-            },
+        let choice = policy.next(&belief.state, applicable, || {
+            model.failure_modes.classify(&belief.state)
+        })?;
+        if let Choice::Stop(_) = choice {
+            break;
         }
+        let Ok(()) = policy.run(&choice, task, &mut sim, &belief, &mut rng);
         skills += 1;
         est.after_action();
     }
@@ -376,43 +262,4 @@ pub fn evaluate(
         }
     }
     Ok(eval)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// One failure mode after each of two skills; from it, recoveries to rho_0 (q 0.9), rho_1
-    /// (q 0.6) and the goal (q 0.5).
-    fn graph() -> SkillGraph {
-        SkillGraph {
-            nominal_success: vec![0.8, 0.5],
-            failure_given_nominal: vec![vec![1.0], vec![1.0]],
-            recovery_success: vec![vec![Some(0.9), Some(0.6), Some(0.5)]],
-            failure_sizes: vec![1.0],
-            step_cost: 1.0,
-            fail_cost: 10.0,
-        }
-    }
-
-    #[test]
-    fn the_plan_drops_each_failed_recovery_for_the_rest_of_the_episode() {
-        let g = graph();
-        let values = g.value_iteration().unwrap();
-        let mut plan = EpisodePlan::new(&g, &values);
-        let first = plan.best_recovery(0).unwrap();
-        plan.recovery_failed(0, first).unwrap();
-        let second = plan.best_recovery(0).unwrap();
-        assert_ne!(first, second);
-        plan.recovery_failed(0, second).unwrap();
-        let third = plan.best_recovery(0).unwrap();
-        assert!(
-            third != first && third != second,
-            "{first} {second} {third}"
-        );
-        plan.recovery_failed(0, third).unwrap();
-        assert_eq!(plan.best_recovery(0), None);
-        // The next episode plans afresh.
-        assert_eq!(EpisodePlan::new(&g, &values).best_recovery(0), Some(first));
-    }
 }

@@ -5,15 +5,20 @@
 use crate::kinematics::Joints;
 use nalgebra::Isometry3;
 
-/// A failure of the robot or of the link to it.
+/// A failure of a robot over a link to it.
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {
     #[error("robot: {0}")]
     Link(String),
+    /// Whoever drives the robot asked it to stop where it is.
+    #[error("stopped before the skill's end")]
+    Stopped,
 }
 
 /// What a skill needs of a robot arm with a parallel gripper.
 pub trait Robot {
+    /// What can go wrong while time passes (`Infallible` for the in-process simulator).
+    type Error: std::error::Error;
     /// Measured TCP pose in the base frame.
     fn tcp_pose(&self) -> Isometry3<f64>;
     /// Measured arm joint angles (rad).
@@ -27,7 +32,7 @@ pub trait Robot {
     /// Closes on an object of about `width` (m) at `speed` (m/s), holding it with `force` (N).
     fn gripper_grasp(&mut self, width: f64, speed: f64, force: f64);
     /// Lets `duration` seconds pass while the controllers run.
-    fn advance(&mut self, duration: f64) -> Result<(), RobotError>;
+    fn advance(&mut self, duration: f64) -> Result<(), Self::Error>;
     /// Robot time (s).
     fn time(&self) -> f64;
 }

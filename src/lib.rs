@@ -16,6 +16,7 @@ pub mod hardware;
 pub mod heuristics;
 pub mod kinematics;
 pub mod model;
+pub mod policy;
 pub mod precondition;
 pub mod recovery;
 pub mod report;

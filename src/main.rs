@@ -4,8 +4,9 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use reskill::config::{ConfigError, SceneConfig};
-use reskill::eval::{self, Strategy};
+use reskill::eval;
 use reskill::model::Model;
+use reskill::policy::Strategy;
 use reskill::rollout::{self, Summary};
 use reskill::skills::SkillSet;
 use reskill::task::Task;
@@ -39,6 +40,16 @@ struct ConfigArgs {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Start reskill's ROS 2 node set (the simulated Panda unless --no-sim, the state
+    /// estimator, precondition monitor, failure classifier, skill executor and recovery
+    /// trainer), keep it up and stop it on Ctrl-C; with --train/--evaluate, run the main job
+    /// through the nodes. `reskill launch --help` lists its options (it runs reskill_launch,
+    /// built beside reskill).
+    #[command(disable_help_flag = true)]
+    Launch {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
     /// Run the nominal skills open-loop under handle-position uncertainty and report the success
     /// rate (with its 95 % Wilson interval), failures by kind and the mean cost.
     Rollout {
@@ -207,6 +218,16 @@ fn task(config: &ConfigArgs, handle_name: &str) -> Result<Task, InputError> {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Launch { args } => {
+            // The nodes live in the ROS side of the workspace; the learning stack has no ROS.
+            use std::os::unix::process::CommandExt;
+            let exe = std::env::current_exe()?.with_file_name("reskill_launch");
+            let e = std::process::Command::new(&exe).args(args).exec();
+            return Err(anyhow::anyhow!(
+                "{}: {e} (cargo build --release builds it beside reskill)",
+                exe.display()
+            ));
+        }
         Command::Train {
             config,
             out,

@@ -190,11 +190,11 @@ fn sample_skill(
     task.displace_tcp(&mut sim, offset);
     for prefix in 0..i {
         let belief = task.perceive(&sim, &est, &mut rng);
-        task.run_nominal(&mut sim, prefix, &belief);
+        let Ok(()) = task.run_nominal(&mut sim, prefix, &belief);
     }
     let start = sim.world_state();
     let exact = task.exact(&sim);
-    task.run_nominal(&mut sim, i, &exact);
+    let Ok(()) = task.run_nominal(&mut sim, i, &exact);
     Some(Sample {
         start,
         end: sim.world_state(),

@@ -4,7 +4,8 @@
 //! each allocator spent its queries across recoveries (i, j).
 
 use crate::episode::FailureKind;
-use crate::eval::{Evaluation, Recovered, Strategy};
+use crate::eval::{Evaluation, Recovered};
+use crate::policy::Strategy;
 use crate::stats::PairedDifference;
 use crate::train::TrainingState;
 use std::collections::BTreeMap;

@@ -4,7 +4,7 @@
 //! parameterized form, three poses relative to the TCP pose it starts from.
 
 use crate::config::{Check, ConfigError, GripperConfig, SceneConfig, read_yaml};
-use crate::hardware::{Robot, RobotError};
+use crate::hardware::Robot;
 use crate::kinematics;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
@@ -241,7 +241,7 @@ pub fn execute<R: Robot + ?Sized>(
     handle_frame: &Isometry3<f64>,
     timing: &Timing,
     gripper: &GripperConfig,
-) -> Result<(), RobotError> {
+) -> Result<(), R::Error> {
     let start = robot.tcp_pose();
     let frame = match skill.frame {
         Frame::Handle => *handle_frame,

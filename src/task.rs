@@ -7,7 +7,8 @@ use crate::episode::sample_placement;
 use crate::estimator::{SimulatedEstimator, handle_frame};
 use crate::hardware::Robot;
 use crate::precondition::Precondition;
-use crate::sim::{Sim, SimError};
+use crate::sim::door::grasp_point_in_door;
+use crate::sim::{DoorPlacement, Sim, SimError};
 use crate::skills::{self, RECOVERY_DIM, Skill, SkillSet, Waypoint};
 use crate::world::{self, WorldState};
 use crate::{heuristics, kinematics};
@@ -71,32 +72,65 @@ impl Task {
         }
     }
 
+    /// The belief a state estimate stands for: the handle frame anchored where the estimated
+    /// handle would be at rest, from the door's yaw and the handle and hinge angles in the state
+    /// (what a robot that perceives the handle, not its rest pose, has). With the true state it
+    /// is the exact belief; an error in the estimate moves the frame by the same vector, as
+    /// `perceive` moves it.
+    pub fn belief(&self, state: WorldState) -> Belief {
+        let yaw = state.0[world::DOOR_YAW];
+        let door = DoorPlacement {
+            position: [0.0; 3],
+            yaw,
+        }
+        .frame();
+        let g = |hinge, turn| grasp_point_in_door(&self.scene.door, &self.handle, hinge, turn);
+        let moved = g(state.hinge_angle(), state.handle_angle()) - g(0.0, 0.0);
+        let rest = Vector3::from(state.handle()) - door.rotation * moved;
+        Belief {
+            state,
+            frame: handle_frame(&door, &rest),
+        }
+    }
+
     /// Runs nominal skill `i` relative to the believed handle frame.
-    pub fn run_nominal(&self, sim: &mut Sim, i: usize, belief: &Belief) {
-        // The in-process simulator cannot lose its link, so execution cannot fail.
-        let _ = skills::execute(
-            sim,
+    pub fn run_nominal<R: Robot + ?Sized>(
+        &self,
+        robot: &mut R,
+        i: usize,
+        belief: &Belief,
+    ) -> Result<(), R::Error> {
+        skills::execute(
+            robot,
             &self.skills.nominal[i],
             &belief.frame,
             &self.skills.timing,
             &self.scene.gripper,
-        );
+        )
     }
 
     /// Runs a skill that does not refer to the handle.
-    fn run_unanchored(&self, sim: &mut Sim, skill: &Skill) {
-        let _ = skills::execute(
-            sim,
+    fn run_unanchored<R: Robot + ?Sized>(
+        &self,
+        robot: &mut R,
+        skill: &Skill,
+    ) -> Result<(), R::Error> {
+        skills::execute(
+            robot,
             skill,
             &Isometry3::identity(),
             &self.skills.timing,
             &self.scene.gripper,
-        );
+        )
     }
 
     /// Runs a recovery skill with parameters `theta` from the current TCP pose.
-    pub fn run_recovery(&self, sim: &mut Sim, theta: &[f64; RECOVERY_DIM]) {
-        self.run_unanchored(sim, &Skill::recovery("recovery", theta));
+    pub fn run_recovery<R: Robot + ?Sized>(
+        &self,
+        robot: &mut R,
+        theta: &[f64; RECOVERY_DIM],
+    ) -> Result<(), R::Error> {
+        self.run_unanchored(robot, &Skill::recovery("recovery", theta))
     }
 
     /// The TCP pose every episode starts from.
@@ -105,29 +139,30 @@ impl Task {
     }
 
     /// recover-to-start: opens the gripper and moves straight back to the start pose.
-    pub fn recover_to_start(&self, sim: &mut Sim) {
-        let skill = heuristics::to_start(&sim.tcp_pose(), sim.gripper_width(), &self.start_pose());
-        self.run_unanchored(sim, &skill);
+    pub fn recover_to_start<R: Robot + ?Sized>(&self, robot: &mut R) -> Result<(), R::Error> {
+        let skill =
+            heuristics::to_start(&robot.tcp_pose(), robot.gripper_width(), &self.start_pose());
+        self.run_unanchored(robot, &skill)
     }
 
     /// recover-to-prev: moves straight to a state drawn from `rho` (the failed skill's
     /// precondition) in the believed handle's frame. Returns the target (base frame).
-    pub fn recover_to_precondition<R: Rng + ?Sized>(
+    pub fn recover_to_precondition<R: Robot + ?Sized, G: Rng + ?Sized>(
         &self,
-        sim: &mut Sim,
+        robot: &mut R,
         rho: &Precondition,
         belief: &Belief,
-        rng: &mut R,
-    ) -> Waypoint {
+        rng: &mut G,
+    ) -> Result<Waypoint, R::Error> {
         let (skill, target) = heuristics::to_precondition(
             rho,
             &belief.current_handle_frame(),
-            &sim.tcp_pose(),
-            sim.gripper_width(),
+            &robot.tcp_pose(),
+            robot.gripper_width(),
             rng,
         );
-        self.run_unanchored(sim, &skill);
-        target
+        self.run_unanchored(robot, &skill)?;
+        Ok(target)
     }
 
     /// Moves the TCP by `offset` (in its own frame) before anything else happens: used to vary
@@ -136,7 +171,7 @@ impl Task {
         let t = &self.skills.timing;
         let target = sim.tcp_target() * Isometry3::translation(offset.x, offset.y, offset.z);
         sim.set_tcp_target(target);
-        let _ = sim.advance(t.move_time + t.settle_time);
+        let Ok(()) = sim.advance(t.move_time + t.settle_time);
     }
 
     /// Whether the door is open (the true task success).

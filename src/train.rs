@@ -395,7 +395,7 @@ fn rollout(
     theta: &[f64; RECOVERY_DIM],
 ) -> Rollout {
     let mut sim = start.clone();
-    task.run_recovery(&mut sim, theta);
+    let Ok(()) = task.run_recovery(&mut sim, theta);
     let end = sim.world_state();
     let rho = &state.chain.preconditions[target];
     let goal = target + 1 == state.targets();

@@ -33,7 +33,7 @@ fn missed_grasp(task: &Task) -> Sim {
     let mut sim = Sim::new(&task.scene, &task.handle, placement).unwrap();
     let mut belief = task.exact(&sim);
     belief.frame *= Isometry3::translation(0.0, 0.0, -0.04);
-    task.run_nominal(&mut sim, 0, &belief);
+    let Ok(()) = task.run_nominal(&mut sim, 0, &belief);
     assert!(
         !sim.holding_handle() && sim.gripper_width() < CLOSED_BELOW,
         "not a missed grasp with the gripper closed: width {}",
@@ -54,7 +54,7 @@ fn recover_to_start_opens_the_gripper_and_returns_to_the_start_pose() {
     let mut sim = missed_grasp(&task);
     let (far, _) = tcp_error(&sim, &task.start_pose());
     assert!(far > 0.05, "the failure is {far} m from the start");
-    task.recover_to_start(&mut sim);
+    let Ok(()) = task.recover_to_start(&mut sim);
     assert!(
         sim.gripper_width() > CLOSED_BELOW,
         "{}",
@@ -84,7 +84,7 @@ fn recover_to_prev_reaches_a_state_of_the_failed_skills_precondition() {
             assert!(!rho.holds(&sim.world_state()), "skill {failed} could run");
             let belief = task.exact(&sim);
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let target = task.recover_to_precondition(&mut sim, rho, &belief, &mut rng);
+            let Ok(target) = task.recover_to_precondition(&mut sim, rho, &belief, &mut rng);
             let case = format!("skill {failed}, draw {seed}");
             assert_eq!(target.close_gripper, failed == 1, "{case}");
             assert_eq!(

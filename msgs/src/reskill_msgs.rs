@@ -242,6 +242,7 @@ pub struct ExecuteTaskResult {
     pub cost_m: f64,
     pub skills: Vec<String>,
     pub recoveries: Vec<String>,
+    pub model_sha256: String,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

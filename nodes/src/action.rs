@@ -14,6 +14,13 @@ use ros2_client::action_msgs::{
 };
 use ros2_client::{Node, RmwRequestId, ServiceMapping};
 
+/// A goal as it arrives.
+pub enum Arrival<G> {
+    Accepted(GoalInfo, G),
+    /// Another goal is under way.
+    Rejected,
+}
+
 /// An action server driven by polling, one goal executing at a time, with the goals it has
 /// ended (the last few, for late result requests).
 pub struct Goals<A: RosAction> {
@@ -49,6 +56,21 @@ impl<A: RosAction> Goals<A> {
             server,
             waiting: vec![],
             ended: vec![],
+        })
+    }
+
+    /// The next goal that arrived: accepted, or rejected when `busy` (one goal at a time).
+    pub fn next_goal(&mut self, busy: bool) -> Option<Arrival<A::Goal>> {
+        let (id, g) = self.server.receive_goal().ok()??;
+        let info = GoalInfo {
+            goal_id: g.goal_id,
+            stamp: Time::now(),
+        };
+        self.respond(id, !busy, info.stamp);
+        Some(if busy {
+            Arrival::Rejected
+        } else {
+            Arrival::Accepted(info, g.goal)
         })
     }
 

@@ -18,7 +18,7 @@ use reskill_msgs::reskill_msgs::{
 };
 use reskill_msgs::{RosService, RosType};
 use ros2_client::ros2::LogLevel;
-use ros2_client::{Node, ParameterValue, Publisher, Server, ServiceMapping, Subscription};
+use ros2_client::{Node, Publisher, Server, ServiceMapping, Subscription};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -62,13 +62,8 @@ pub fn classify(
 
 /// The node's parameters.
 pub fn declared() -> Vec<Declared> {
-    use ParameterValue::String as S;
     vec![
-        Declared {
-            name: "model",
-            default: S(String::new()),
-            check: params::any,
-        },
+        params::text("model", ""),
         params::ros_name("model_topic", "/reskill/model"),
         params::ros_name("symbolic_state_topic", "/reskill/symbolic_state"),
         params::ros_name("failure_mode_topic", "/reskill/failure_mode"),

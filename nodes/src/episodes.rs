@@ -22,6 +22,32 @@ use std::time::{Duration, Instant};
 /// How long to wait for any one answer from the sim.
 const TIMEOUT: Duration = Duration::from_secs(20);
 
+/// Asks `/reskill/sim/reset` (through `client`) for an episode; returns its start stamp (ns).
+pub fn reset(
+    client: &Client<ResetEpisodeRequest, ResetEpisodeResponse>,
+    request: ResetEpisodeRequest,
+    timeout: Duration,
+) -> anyhow::Result<i64> {
+    // A request sent before discovery matched the server is lost: send again each second.
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        let id = client
+            .send_request(request.clone())
+            .map_err(|e| anyhow::anyhow!("reset request: {e:?}"))?;
+        let sent = Instant::now();
+        while sent.elapsed() < Duration::from_secs(1) {
+            if let Ok(Some((rid, resp))) = client.receive_response()
+                && rid == id
+            {
+                anyhow::ensure!(resp.success, "reset refused: {}", resp.message);
+                return Ok(resp.state.header.stamp.to_nanos());
+            }
+            std::thread::sleep(Duration::from_micros(50));
+        }
+    }
+    anyhow::bail!("no answer from the sim's reset service within {timeout:?}: is reskill_sim up?")
+}
+
 /// A client of `reskill_sim`'s episodes.
 pub struct SimEpisodes {
     pub robot: FrankaRobot,
@@ -87,25 +113,7 @@ impl SimEpisodes {
             handle: String::new(),
             sigma,
         };
-        // A request sent before discovery matched the server is lost: send again each second.
-        let deadline = Instant::now() + TIMEOUT;
-        while Instant::now() < deadline {
-            let id = self
-                .reset
-                .send_request(request.clone())
-                .map_err(|e| anyhow::anyhow!("reset request: {e:?}"))?;
-            let sent = Instant::now();
-            while sent.elapsed() < Duration::from_secs(1) {
-                if let Ok(Some((rid, resp))) = self.reset.receive_response()
-                    && rid == id
-                {
-                    anyhow::ensure!(resp.success, "reset refused: {}", resp.message);
-                    return Ok(resp.state.header.stamp.to_nanos());
-                }
-                std::thread::sleep(Duration::from_micros(50));
-            }
-        }
-        anyhow::bail!("no answer from /reskill/sim/reset within {TIMEOUT:?}")
+        reset(&self.reset, request, TIMEOUT)
     }
 
     /// The handle frame from the observation stamped `t` (an episode's first).

@@ -62,6 +62,9 @@ pub struct HandleFilter {
     max_window: u64,
     estimate: Option<(Vector3<f64>, Matrix3<f64>)>,
     last_ns: i64,
+    /// In `protocol` mode, observations stamped before the last action (ns) are of the state
+    /// before it: they do not count toward the estimate after it.
+    since_ns: i64,
     observations: u64,
     actions: u32,
 }
@@ -75,6 +78,7 @@ impl HandleFilter {
             max_window: max_window.max(1),
             estimate: None,
             last_ns: 0,
+            since_ns: i64::MIN,
             observations: 0,
             actions: 0,
         }
@@ -87,7 +91,9 @@ impl HandleFilter {
 
     /// An observation `z` with covariance `r`, taken at `stamp_ns`.
     pub fn observe(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) {
-        if self.mode == Mode::Protocol && self.observations >= self.window() {
+        if self.mode == Mode::Protocol
+            && (self.observations >= self.window() || stamp_ns < self.since_ns)
+        {
             return;
         }
         let q = match self.mode {
@@ -117,10 +123,11 @@ impl HandleFilter {
         self.observations += 1;
     }
 
-    /// The robot acted: the handle may have moved (`kalman`), or the next estimate starts
-    /// afresh, twice as precise (`protocol`).
-    pub fn action(&mut self) {
+    /// The robot acted (its action ended at `stamp_ns`): the handle may have moved (`kalman`),
+    /// or the next estimate starts afresh, twice as precise (`protocol`).
+    pub fn action(&mut self, stamp_ns: i64) {
         self.actions = self.actions.saturating_add(1);
+        self.since_ns = stamp_ns;
         match self.mode {
             Mode::Kalman => {
                 if let Some((_, p)) = &mut self.estimate {
@@ -134,8 +141,9 @@ impl HandleFilter {
         }
     }
 
-    /// A new task: forget the handle and the actions.
-    pub fn restart(&mut self) {
+    /// A new task, started at `stamp_ns`: forget the handle and the actions.
+    pub fn restart(&mut self, stamp_ns: i64) {
+        self.since_ns = stamp_ns;
         self.estimate = None;
         self.observations = 0;
         self.actions = 0;
@@ -301,23 +309,25 @@ pub fn gripper_opening(m: &JointState) -> Result<f64, String> {
     Ok(m.position.iter().sum())
 }
 
+/// The `estimator` parameter: `kalman` or `protocol` (the skill executor has it too, to wait
+/// for the protocol's observations).
+pub fn mode_parameter() -> Declared {
+    Declared {
+        name: "estimator",
+        default: ParameterValue::String("kalman".into()),
+        check: |v| match v {
+            ParameterValue::String(s) if s == "kalman" || s == "protocol" => Ok(()),
+            _ => Err("must be kalman or protocol".into()),
+        },
+    }
+}
+
 /// The node's parameters.
 pub fn declared() -> Vec<Declared> {
     use ParameterValue::{Double, Integer, String as S};
     vec![
-        Declared {
-            name: "arm_id",
-            default: S("panda".into()),
-            check: params::any,
-        },
-        Declared {
-            name: "estimator",
-            default: S("kalman".into()),
-            check: |v| match v {
-                ParameterValue::String(s) if s == "kalman" || s == "protocol" => Ok(()),
-                _ => Err("must be kalman or protocol".into()),
-            },
-        },
+        params::text("arm_id", "panda"),
+        mode_parameter(),
         Declared {
             name: "process_noise",
             default: Double(1e-6),
@@ -336,10 +346,7 @@ pub fn declared() -> Vec<Declared> {
         Declared {
             name: "protocol_max_observations",
             default: Integer(256),
-            check: |v| match v {
-                ParameterValue::Integer(n) if *n >= 1 => Ok(()),
-                _ => Err("must be an integer >= 1".into()),
-            },
+            check: params::count,
         },
         Declared {
             name: "rate",
@@ -511,10 +518,11 @@ impl EstimatorNode {
         let mut any = false;
         while let Ok(Some((e, _))) = self.skill_events.take() {
             any = true;
+            let t = e.header.stamp.to_nanos();
             if e.is_task_start() {
-                self.filter.restart();
+                self.filter.restart(t);
             } else if e.is_action() {
-                self.filter.action();
+                self.filter.action(t);
             }
         }
         while let Ok(Some((m, _))) = self.handle_pose.take() {
@@ -640,7 +648,7 @@ mod tests {
             let mut f = HandleFilter::new(Mode::Kalman, q, action, 1);
             for n in 0..100 {
                 if n == 50 {
-                    f.action();
+                    f.action(0);
                 }
                 let z = if n < 50 { z } else { z + Vector3::x() * 0.03 };
                 f.observe(z, r(), n * 100_000_000);
@@ -671,10 +679,10 @@ mod tests {
                 (sigma * 2f64.powi(k as i32) / SIGMA - 1.0).abs() < 1e-9,
                 "k {k}: {sigma}"
             );
-            f.action();
+            f.action(0);
             assert!(f.estimate().is_none(), "a fresh estimate after an action");
         }
-        f.restart();
+        f.restart(0);
         assert_eq!((f.actions(), f.window()), (0, 1));
     }
 
@@ -692,7 +700,7 @@ mod tests {
                     f.observe(perception.estimate(&truth, &mut rng), r(), n as i64);
                 }
                 e.push(f.estimate().unwrap().0.x - truth.x);
-                f.action();
+                f.action(0);
             }
         }
         for (k, e) in errors.iter().enumerate() {

@@ -65,6 +65,8 @@ pub struct FrankaRobot {
     width_ns: i64,
     target: Isometry3<f64>,
     last_command_ns: i64,
+    /// Distance the TCP travelled by its measured poses (m): the task's cost.
+    path_length: f64,
     /// How often the held target is sent again while time passes (ns): a lockstep sim paces
     /// itself by these, and an impedance controller expects a stream anyway.
     period_ns: i64,
@@ -157,6 +159,7 @@ impl FrankaRobot {
             width_ns: -1,
             target: Isometry3::identity(),
             last_command_ns: i64::MIN / 2,
+            path_length: 0.0,
             period_ns: 20_000_000,
             timeout: Duration::from_secs(5),
             error: None,
@@ -194,10 +197,14 @@ impl FrankaRobot {
         while let Ok(Some((m, _))) = self.current_pose.take() {
             let p = &m.pose.position;
             let o = &m.pose.orientation;
-            self.tcp = Isometry3::from_parts(
+            let tcp = Isometry3::from_parts(
                 Translation3::new(p.x, p.y, p.z),
                 unit(Quaternion::new(o.w, o.x, o.y, o.z)),
             );
+            if self.tcp_ns >= 0 {
+                self.path_length += (tcp.translation.vector - self.tcp.translation.vector).norm();
+            }
+            self.tcp = tcp;
             self.tcp_ns = m.header.stamp.to_nanos();
         }
         while let Ok(Some((m, _))) = self.gripper_states.take() {
@@ -273,6 +280,23 @@ impl FrankaRobot {
         Some(format!("no answer to the {what} goal within {timeout:?}"))
     }
 
+    /// Distance the TCP travelled since the last [`FrankaRobot::hold`] (m).
+    pub fn path_length(&self) -> f64 {
+        self.path_length
+    }
+
+    /// Holds the arm where it is now and starts counting its path afresh: for a new episode,
+    /// a stop, or a robot whose clock started again.
+    pub fn hold(&mut self) {
+        self.drain();
+        self.target = self.tcp;
+        self.path_length = 0.0;
+        self.last_command_ns = i64::MIN / 2;
+        if self.now_ns() >= 0 {
+            self.publish_target();
+        }
+    }
+
     /// The latest state is current once every stream has a stamp.
     pub fn connect(&mut self, timeout: Duration) -> Result<(), RobotError> {
         let saved = self.timeout;
@@ -285,6 +309,8 @@ impl FrankaRobot {
 }
 
 impl Robot for FrankaRobot {
+    type Error = RobotError;
+
     fn tcp_pose(&self) -> Isometry3<f64> {
         self.tcp
     }

@@ -15,6 +15,7 @@ use reskill_msgs::reskill_msgs::ModelInfo;
 use ros2_client::ros2::LogLevel;
 use ros2_client::{MessageTypeName, Node, Publisher, QosProfile, Subscription};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// A loaded model and what identifies it.
 pub struct Loaded {
@@ -63,7 +64,7 @@ fn absolute(path: &Path) -> PathBuf {
 
 /// The current model of a node, following `/reskill/model`.
 pub struct ModelWatch {
-    current: Option<Loaded>,
+    current: Option<Arc<Loaded>>,
     announcements: Subscription<ModelInfo>,
     /// The last announcement acted on (path, hash): a latched one arrives again on rediscovery.
     last: Option<(String, String)>,
@@ -76,7 +77,9 @@ impl ModelWatch {
         let announcements = subscribe(node, topic, ModelInfo::type_name(), ros::latched())?;
         let current = match initial {
             "" => None,
-            file => Some(load(Path::new(file), "", "").map_err(|e| anyhow::anyhow!("model: {e}"))?),
+            file => Some(Arc::new(
+                load(Path::new(file), "", "").map_err(|e| anyhow::anyhow!("model: {e}"))?,
+            )),
         };
         Ok(ModelWatch {
             current,
@@ -86,7 +89,12 @@ impl ModelWatch {
     }
 
     pub fn current(&self) -> Option<&Loaded> {
-        self.current.as_ref()
+        self.current.as_deref()
+    }
+
+    /// The current model, to hand to another thread.
+    pub fn shared(&self) -> Option<Arc<Loaded>> {
+        self.current.clone()
     }
 
     /// Takes the announcements that arrived and loads the newest new one; logs what it did.
@@ -128,7 +136,7 @@ impl ModelWatch {
                     LogLevel::Info,
                     &format!("model loaded: {}", describe(&loaded.info)),
                 );
-                self.current = Some(loaded);
+                self.current = Some(Arc::new(loaded));
             }
             Err(e) => {
                 ros::log(

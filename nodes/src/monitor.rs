@@ -13,7 +13,7 @@ use reskill_msgs::RosType;
 use reskill_msgs::builtin_interfaces::Time;
 use reskill_msgs::reskill_msgs::{Belief, SymbolicState};
 use ros2_client::ros2::LogLevel;
-use ros2_client::{Node, ParameterValue, Publisher, Subscription};
+use ros2_client::{Node, Publisher, Subscription};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -76,13 +76,8 @@ pub fn finite_state(s: &[f64]) -> Result<(), String> {
 
 /// The node's parameters.
 pub fn declared() -> Vec<Declared> {
-    use ParameterValue::String as S;
     vec![
-        Declared {
-            name: "model",
-            default: S(String::new()),
-            check: params::any,
-        },
+        params::text("model", ""),
         params::ros_name("model_topic", "/reskill/model"),
         params::ros_name("belief_topic", "/reskill/belief"),
         params::ros_name("symbolic_state_topic", "/reskill/symbolic_state"),

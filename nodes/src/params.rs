@@ -22,6 +22,15 @@ pub fn ros_name(name: &'static str, default: &str) -> Declared {
     }
 }
 
+/// A string parameter that takes any value (a file, a handle, an id), with its default.
+pub fn text(name: &'static str, default: &str) -> Declared {
+    Declared {
+        name,
+        default: ParameterValue::String(default.into()),
+        check: any,
+    }
+}
+
 /// Accepts any value of the declared type.
 pub fn any(_: &ParameterValue) -> Result<(), String> {
     Ok(())
@@ -44,6 +53,14 @@ pub fn positive(v: &ParameterValue) -> Result<(), String> {
 }
 
 /// An absolute ROS name (`/a/b`).
+/// A whole number of at least 1.
+pub fn count(v: &ParameterValue) -> Result<(), String> {
+    match v {
+        ParameterValue::Integer(n) if *n >= 1 => Ok(()),
+        _ => Err("must be a whole number >= 1".into()),
+    }
+}
+
 pub fn absolute_name(v: &ParameterValue) -> Result<(), String> {
     match v {
         ParameterValue::String(s)
@@ -295,6 +312,33 @@ impl Get for Values {
     fn boolean(&self, name: &str) -> bool {
         matches!(self.get(name), Some(ParameterValue::Boolean(true)))
     }
+}
+
+/// The door task of a node's `scene` and `skills` files (empty: config/'s) on handle `handle`
+/// (empty: the scene's default).
+pub fn task(values: &Values, handle: &str) -> anyhow::Result<reskill::task::Task> {
+    use reskill::config::SceneConfig;
+    use reskill::skills::SkillSet;
+    let file = |name: &str, default: PathBuf| match values.string(name) {
+        s if s.is_empty() => default,
+        s => PathBuf::from(s),
+    };
+    let scene = SceneConfig::load(&file("scene", SceneConfig::default_file()))?;
+    let skills = SkillSet::load(&file("skills", SkillSet::default_file()), &scene)?;
+    let name = if handle.is_empty() {
+        scene.default_handle.clone()
+    } else {
+        handle.to_string()
+    };
+    let handle = scene
+        .handle(&name)
+        .cloned()
+        .ok_or_else(|| anyhow::anyhow!("handle: the scene has no handle {name}"))?;
+    Ok(reskill::task::Task {
+        scene,
+        skills,
+        handle,
+    })
 }
 
 #[cfg(test)]

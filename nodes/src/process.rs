@@ -18,8 +18,25 @@ impl NodeProcess {
         args: &[S],
         env: &[(&str, String)],
     ) -> std::io::Result<Self> {
+        Self::start_logged(exe, args, env, None)
+    }
+
+    /// As [`NodeProcess::start`], with stdout and stderr appended to `log` when given.
+    pub fn start_logged<S: AsRef<OsStr>>(
+        exe: &Path,
+        args: &[S],
+        env: &[(&str, String)],
+        log: Option<&Path>,
+    ) -> std::io::Result<Self> {
         let mut cmd = Command::new(exe);
         cmd.args(args).stdin(Stdio::null());
+        if let Some(log) = log {
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(log)?;
+            cmd.stdout(file.try_clone()?).stderr(file);
+        }
         for (k, v) in env {
             cmd.env(k, v);
         }
@@ -37,6 +54,11 @@ impl NodeProcess {
 
     pub fn id(&self) -> u32 {
         self.child.id()
+    }
+
+    /// The exit status, if the node has ended.
+    pub fn try_wait(&mut self) -> std::io::Result<Option<ExitStatus>> {
+        self.child.try_wait()
     }
 
     /// Asks the node to stop (SIGTERM), then kills it if it has not stopped after `grace`.

@@ -83,16 +83,8 @@ pub fn declared() -> Vec<Declared> {
             default: Double(10.0),
             check: params::positive,
         },
-        Declared {
-            name: "scene",
-            default: S(String::new()),
-            check: params::any,
-        },
-        Declared {
-            name: "handle",
-            default: S(String::new()),
-            check: params::any,
-        },
+        params::text("scene", ""),
+        params::text("handle", ""),
         Declared {
             name: "seed",
             default: Integer(1),
@@ -163,7 +155,7 @@ struct Episode {
 /// arrives, so a commander streaming targets at that period (as `FrankaRobot` does) sees every
 /// state and has each target applied at the step it was meant for, like the in-process
 /// simulator. With no commander current (none yet, or its last stamp older than two periods),
-/// or none heard for `lockstep_timeout` of wall time, it runs free.
+/// or none heard for `lockstep_timeout` of wall time, it runs in real time, as the arm would.
 struct Pace {
     next_wall: Instant,
     /// Stamp of the last equilibrium pose (ns).
@@ -401,43 +393,45 @@ impl SimNode {
 
     /// Whether to step now; sleeps a little when not.
     fn may_step(&mut self) -> bool {
-        let rtf = self.real_time_factor();
+        let mut rtf = self.real_time_factor();
         let now = Instant::now();
-        if rtf > 0.0 {
-            let period = Duration::from_secs_f64(self.scene.physics.dt / rtf);
-            if now < self.pace.next_wall {
-                std::thread::sleep((self.pace.next_wall - now).min(Duration::from_millis(1)));
-                return false;
+        if rtf == 0.0 {
+            let period = (self.live("lockstep_period", 0.02) * 1e9) as i64;
+            let t = self.now_ns();
+            let current = period > 0
+                && self
+                    .pace
+                    .last_command_ns
+                    .is_some_and(|c| c > t - 2 * period);
+            if self.pace.last_command_ns.is_some_and(|c| c > t - period) {
+                self.pace.waiting_since = None;
+                return true;
             }
-            // Far behind (a stall, or the factor changed): resume from now, not in a burst.
-            self.pace.next_wall = if now > self.pace.next_wall + 10 * period {
-                now + period
-            } else {
-                self.pace.next_wall + period
-            };
-            return true;
+            if current {
+                let since = *self.pace.waiting_since.get_or_insert(now);
+                if now - since <= Duration::from_secs_f64(self.live("lockstep_timeout", 1.0)) {
+                    std::thread::sleep(Duration::from_micros(20));
+                    return false;
+                }
+                // The commander went quiet: run on rather than hang.
+                self.pace.last_command_ns = None;
+                self.pace.waiting_since = None;
+            }
+            // No commander: run in real time, as the arm would, until one commands.
+            rtf = 1.0;
         }
-        let period = (self.live("lockstep_period", 0.02) * 1e9) as i64;
-        let t = self.now_ns();
-        let current = period > 0
-            && self
-                .pace
-                .last_command_ns
-                .is_some_and(|c| c > t - 2 * period);
-        let commanded = self.pace.last_command_ns.is_some_and(|c| c > t - period);
-        if !current || commanded {
-            self.pace.waiting_since = None;
-            return true;
+        let period = Duration::from_secs_f64(self.scene.physics.dt / rtf);
+        if now < self.pace.next_wall {
+            std::thread::sleep((self.pace.next_wall - now).min(Duration::from_millis(1)));
+            return false;
         }
-        let since = *self.pace.waiting_since.get_or_insert(now);
-        if now - since > Duration::from_secs_f64(self.live("lockstep_timeout", 1.0)) {
-            // The commander went quiet: run free rather than hang.
-            self.pace.last_command_ns = None;
-            self.pace.waiting_since = None;
-            return true;
-        }
-        std::thread::sleep(Duration::from_micros(20));
-        false
+        // Far behind (a stall, lockstep, or the factor changed): resume from now, not in a burst.
+        self.pace.next_wall = if now > self.pace.next_wall + 10 * period {
+            now + period
+        } else {
+            self.pace.next_wall + period
+        };
+        true
     }
 
     fn step(&mut self) {

@@ -4,12 +4,10 @@
 //! completed one, and a later goal with `resume` continues it), `/reskill/load_model`, and
 //! `/reskill/model` (latched) announcing the current model to the other nodes.
 
-use crate::action::Goals;
+use crate::action::{Arrival, Goals};
 use crate::model_watch;
 use crate::params::{self, Declared, Get, Values};
 use crate::ros;
-use reskill::config::SceneConfig;
-use reskill::skills::SkillSet;
 use reskill::task::Task;
 use reskill::train::{self, RoundLog, TrainConfig, TrainError};
 use reskill_msgs::reskill_msgs::{
@@ -21,7 +19,7 @@ use reskill_msgs::{RosService, RosType};
 use ros2_client::action::{GoalInfo, GoalStatusEnum};
 use ros2_client::builtin_interfaces::Time;
 use ros2_client::ros2::LogLevel;
-use ros2_client::{Node, ParameterValue, Publisher, Server, ServiceMapping};
+use ros2_client::{Node, Publisher, Server, ServiceMapping};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -32,23 +30,10 @@ use std::time::Duration;
 pub const NODE: &str = "reskill_recovery_trainer";
 
 pub fn declared() -> Vec<Declared> {
-    use ParameterValue::String as S;
     vec![
-        Declared {
-            name: "model",
-            default: S(String::new()),
-            check: params::any,
-        },
-        Declared {
-            name: "scene",
-            default: S(String::new()),
-            check: params::any,
-        },
-        Declared {
-            name: "skills",
-            default: S(String::new()),
-            check: params::any,
-        },
+        params::text("model", ""),
+        params::text("scene", ""),
+        params::text("skills", ""),
         params::ros_name("action", "/reskill/train_recoveries"),
         params::ros_name("load_model_service", "/reskill/load_model"),
         params::ros_name("model_topic", "/reskill/model"),
@@ -125,21 +110,7 @@ pub struct TrainerNode {
 
 impl TrainerNode {
     pub fn new(values: Values) -> anyhow::Result<Self> {
-        let file = |name: &str, default: PathBuf| match values.string(name) {
-            s if s.is_empty() => default,
-            s => PathBuf::from(s),
-        };
-        let scene = SceneConfig::load(&file("scene", SceneConfig::default_file()))?;
-        let skills = SkillSet::load(&file("skills", SkillSet::default_file()), &scene)?;
-        let handle = scene
-            .handle(&scene.default_handle)
-            .cloned()
-            .ok_or_else(|| anyhow::anyhow!("the scene has no handle {}", scene.default_handle))?;
-        let task = Task {
-            scene,
-            skills,
-            handle,
-        };
+        let task = params::task(&values, "")?;
         let context = ros::context()?;
         let mut node = ros::node(&context, NODE, &values, model_watch::read_at_start)?;
         let goals = Goals::new(&mut node, &values.string("action"))?;
@@ -255,26 +226,20 @@ impl TrainerNode {
             let answer = self.load_model(&req.path);
             let _ = self.load.send_response(id, answer);
         }
-        while let Ok(Some((id, g))) = self.goals.server.receive_goal() {
-            let info = GoalInfo {
-                goal_id: g.goal_id,
-                stamp: Time::now(),
-            };
-            if self.running.is_some() {
+        while let Some(arrival) = self.goals.next_goal(self.running.is_some()) {
+            let Arrival::Accepted(info, goal) = arrival else {
                 self.log(
                     LogLevel::Warn,
                     "training goal refused: a training run is under way (cancel it first)",
                 );
-                self.goals.respond(id, false, info.stamp);
                 continue;
-            }
-            self.goals.respond(id, true, info.stamp);
-            match configure(&g.goal) {
+            };
+            match configure(&goal) {
                 Err(why) => {
                     self.log(LogLevel::Warn, &format!("training goal aborted: {why}"));
                     self.end(info, GoalStatusEnum::Aborted, false, why);
                 }
-                Ok((cfg, out, profile)) => self.start(info, cfg, out, profile, g.goal.resume),
+                Ok((cfg, out, profile)) => self.start(info, cfg, out, profile, goal.resume),
             }
         }
         let active = self.running.as_ref().map(|r| r.info.clone());

@@ -6,7 +6,7 @@ pub mod door;
 pub mod panda;
 
 use crate::config::{HandleVariant, SceneConfig};
-use crate::hardware::{Robot, RobotError};
+use crate::hardware::Robot;
 use crate::kinematics::{self, Joints, N_JOINTS, TCP_OFFSET};
 use crate::world::{self, WorldState};
 use door::Door;
@@ -406,6 +406,8 @@ impl Clone for Sim {
 }
 
 impl Robot for Sim {
+    type Error = std::convert::Infallible;
+
     fn tcp_pose(&self) -> Isometry3<f64> {
         self.measured_tcp()
     }
@@ -437,7 +439,7 @@ impl Robot for Sim {
         c.finger_force = force;
     }
 
-    fn advance(&mut self, duration: f64) -> Result<(), RobotError> {
+    fn advance(&mut self, duration: f64) -> Result<(), Self::Error> {
         let steps = (duration / self.scene.physics.dt).round() as usize;
         for _ in 0..steps {
             self.step();

@@ -1,0 +1,17 @@
+# What the evaluation through the nodes changes (reskill launch --evaluate adds this file after
+# config/sim.yaml and config/nodes.yaml): the sim in lockstep with the executor, so episodes run
+# as fast as the nodes keep up, perception at 100 Hz, and the evaluation protocol's estimator
+# (a fresh estimate after every robot action with half the sigma), in the estimator and in the
+# executor, which waits for the 4^actions observations that estimate averages.
+reskill_sim:
+  ros__parameters:
+    real_time_factor: 0.0
+    perception_rate: 100.0
+
+reskill_state_estimator:
+  ros__parameters:
+    estimator: protocol
+
+reskill_skill_executor:
+  ros__parameters:
+    estimator: protocol

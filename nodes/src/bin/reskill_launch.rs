@@ -1,0 +1,132 @@
+//! `reskill launch`: starts reskill's node set and keeps it up (see `reskill_nodes::launch`).
+
+use clap::Parser;
+use reskill_nodes::launch::{self, NodeSet, Options};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Start reskill's nodes (reskill_sim, the state estimator, precondition monitor, failure
+/// classifier, skill executor and recovery trainer), wait until they are up and matched,
+/// restart any that dies, and stop them all on Ctrl-C or SIGTERM. With --train and/or
+/// --evaluate, run that job through the nodes and stop.
+#[derive(Parser, Debug)]
+#[command(name = "reskill launch")]
+struct Args {
+    /// ROS 2 params file for every node (each reads its own section), after config/sim.yaml
+    /// and config/nodes.yaml (and config/evaluation.yaml with --evaluate); may be repeated.
+    #[arg(long)]
+    params: Vec<PathBuf>,
+    /// Model file the learning nodes start with (else they wait for one on /reskill/model).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Do not start reskill_sim: the arm is a real Panda under franka_ros2 on this domain.
+    #[arg(long)]
+    no_sim: bool,
+    /// Folder for the nodes' logs (and the model --train writes).
+    #[arg(long, default_value = "target/launch")]
+    logs: PathBuf,
+    /// Train recoveries with this profile through /reskill/train_recoveries first.
+    #[arg(long)]
+    train: Option<PathBuf>,
+    /// Evaluate every strategy through /reskill/execute_task (and in-process, to compare).
+    #[arg(long)]
+    evaluate: bool,
+    /// Seeds of the evaluation.
+    #[arg(long, default_value_t = 2)]
+    seeds: usize,
+    /// Episodes per seed and strategy.
+    #[arg(long, default_value_t = 15)]
+    episodes: usize,
+}
+
+fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let bin = std::env::current_exe()?
+        .parent()
+        .map(PathBuf::from)
+        .unwrap_or_default();
+    let config = reskill::config::default_dir();
+    let mut params = vec![config.join("sim.yaml"), config.join("nodes.yaml")];
+    if args.evaluate {
+        params.push(config.join("evaluation.yaml"));
+    }
+    params.extend(args.params);
+    let opts = Options {
+        params,
+        model: args.model.clone(),
+        no_sim: args.no_sim,
+        logs: args.logs.clone(),
+        train: args.train.clone(),
+        evaluate: args.evaluate.then_some((args.seeds, args.episodes)),
+        bin,
+    };
+    anyhow::ensure!(
+        !(args.evaluate && args.train.is_none() && args.model.is_none()),
+        "--evaluate needs a model: --model FILE or --train PROFILE"
+    );
+    let mut set = NodeSet::start(&opts)?;
+    set.wait_until_matched(opts.no_sim, stop)?;
+    println!(
+        "reskill nodes up and matched in {:.1} s (logs in {}){}",
+        started.elapsed().as_secs_f64(),
+        opts.logs.display(),
+        if opts.model.is_none() {
+            "; no model loaded"
+        } else {
+            ""
+        }
+    );
+    let mut model = opts.model.clone();
+    if let Some(profile) = &opts.train {
+        let out = opts.logs.join("model.json");
+        launch::train(&mut set, profile, &out, stop)?;
+        model = Some(out);
+    }
+    if let (Some((seeds, episodes)), Some(model)) = (opts.evaluate, &model) {
+        println!(
+            "evaluating every strategy through /reskill/execute_task ({seeds} seeds x {episodes} episodes each)"
+        );
+        let compared = launch::evaluate(&mut set, model, seeds, episodes, stop)?;
+        let table = launch::table(&compared);
+        println!("\n{table}");
+        std::fs::write(opts.logs.join("evaluation.md"), &table)?;
+        std::fs::write(
+            opts.logs.join("evaluation.json"),
+            serde_json::to_string_pretty(&launch::json(&compared))?,
+        )?;
+        println!(
+            "model {}, logs and evaluation.md/.json in {}; {:.0} s in all",
+            model.display(),
+            opts.logs.display(),
+            started.elapsed().as_secs_f64()
+        );
+    }
+    if opts.train.is_none() && !args.evaluate {
+        while !stop.load(Ordering::Relaxed) {
+            set.watch()?;
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        println!("stopping the nodes");
+    }
+    set.stop();
+    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)) {
+        eprintln!("reskill launch: signal handler: {e}");
+        return std::process::ExitCode::from(2);
+    }
+    match run(args, &stop) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("reskill launch: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}

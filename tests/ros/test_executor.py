@@ -1,0 +1,332 @@
+"""The whole node set from rclpy, started by `reskill launch` (the sim in lockstep): the graph
+with its types; /reskill/execute_task with no model (open-loop runs, the rest is refused with
+the reason), with an exact estimate (feedback names the three nominal skills, skill events
+frame each), cancelled (the arm holds where it was), with bad goals, after a client vanished
+and after the sim was killed mid-goal (launch restarts it); a tiny model trained through
+/reskill/train_recoveries that the executor then runs with, without a restart; a corrupt model
+refused while the executor keeps its own; the trainer killed mid-training, restarted by launch,
+and a resume goal ending with the model of an uninterrupted run."""
+
+import math
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from geometry_msgs.msg import PoseStamped
+from reskill_msgs.action import ExecuteTask, TrainRecoveries
+from rcl_interfaces.msg import Log
+from reskill_msgs.msg import ModelInfo, SkillEvent
+from reskill_msgs.srv import LoadModel
+
+from conftest import BIN, ROOT, python, start, wait_for
+
+TINY = str(ROOT / "tests" / "data" / "train-tiny.yaml")
+RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+NOMINAL = ["ReachAndGraspHandle", "RotateHandle", "PullHandle"]
+NODES = ["reskill_sim", "reskill_state_estimator", "reskill_precondition_monitor",
+         "reskill_failure_classifier", "reskill_skill_executor", "reskill_recovery_trainer"]
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    return tmp_path_factory.mktemp("executor")
+
+
+@pytest.fixture(scope="module")
+def launch(ros_domain, rcl, work):
+    """`reskill launch` with no model, the sim in lockstep (config/evaluation.yaml)."""
+    # rclpy's graph misses nodes announced while its own discovery is starting up.
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline:
+        rclpy.spin_once(rcl, timeout_sec=0.05)
+    p = start([str(BIN / "reskill"), "launch", "--logs", str(work / "logs"), "--params",
+               str(ROOT / "config" / "evaluation.yaml")], ros_domain,
+              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    line = p.stdout.readline()
+    assert "up and matched" in line and "no model loaded" in line, line
+    yield p
+    assert p.poll() is None, "reskill launch died"
+    p.send_signal(signal.SIGINT)
+    rest, _ = p.communicate(timeout=20)
+    assert p.returncode == 0 and "stopping the nodes" in rest, rest
+
+
+@pytest.fixture(scope="module")
+def executor(rcl, launch):
+    client = ActionClient(rcl, ExecuteTask, "/reskill/execute_task")
+    assert client.wait_for_server(timeout_sec=20), "no /reskill/execute_task"
+    return client
+
+
+def send(rcl, client, goal, on_feedback=None):
+    """Sends `goal` until it is accepted: the server runs one goal at a time, and a goal sent
+    to a restarted server before discovery matched it is lost."""
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        sent = client.send_goal_async(goal, feedback_callback=on_feedback)
+        try:
+            wait_for(sent.done, 5, "goal response", spin=rcl)
+        except AssertionError:
+            continue
+        if sent.result().accepted:
+            return sent.result()
+        time.sleep(0.5)
+    raise AssertionError("goal never accepted")
+
+
+def result_of(rcl, handle, timeout=120):
+    r = handle.get_result_async()
+    wait_for(r.done, timeout, "task result", spin=rcl)
+    return r.result()
+
+
+def task(strategy, sigma=0.0, episode=0, **kw):
+    return ExecuteTask.Goal(strategy=strategy, reset=True, seed=7, episode=episode, sigma=sigma,
+                            **kw)
+
+
+def test_the_whole_graph_is_visible_with_its_types(rcl, launch):
+    names = wait_for(lambda: (lambda n: n if set(NODES) <= n else None)(
+        set(rcl.get_node_names())), what="every node", spin=rcl)
+    assert set(NODES) <= names
+    want = {
+        "/franka/joint_states": "sensor_msgs/msg/JointState",
+        "/reskill/perception/handle_pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
+        "/reskill/belief": "reskill_msgs/msg/Belief",
+        "/reskill/symbolic_state": "reskill_msgs/msg/SymbolicState",
+        "/reskill/failure_mode": "reskill_msgs/msg/FailureMode",
+        "/reskill/skill_events": "reskill_msgs/msg/SkillEvent",
+        "/reskill/model": "reskill_msgs/msg/ModelInfo",
+        "/reskill/training_progress": "reskill_msgs/msg/TrainingProgress",
+        "/cartesian_impedance_example_controller/equilibrium_pose": "geometry_msgs/msg/PoseStamped",
+    }
+    def all_there():
+        types = dict(rcl.get_topic_names_and_types())
+        return all(want[t] in types.get(t, []) for t in want)
+    wait_for(all_there, what="every topic with its type", spin=rcl)
+    # The actions' hidden topics, with the action types.
+    types = dict(rcl.get_topic_names_and_types())
+    assert "reskill_msgs/action/ExecuteTask_FeedbackMessage" in \
+        types["/reskill/execute_task/_action/feedback"]
+    assert "reskill_msgs/action/TrainRecoveries_FeedbackMessage" in \
+        types["/reskill/train_recoveries/_action/feedback"]
+
+
+def test_without_a_model_open_loop_runs_and_the_rest_is_refused(rcl, executor):
+    r = result_of(rcl, send(rcl, executor, task("learned")))
+    assert r.status == 6 and not r.result.success  # ABORTED
+    assert "no model is loaded" in r.result.message, r.result.message
+    r = result_of(rcl, send(rcl, executor, task("open-loop")))
+    assert r.status == 4 and r.result.success, r.result.message  # SUCCEEDED
+    assert list(r.result.skills) == NOMINAL and r.result.model_sha256 == ""
+
+
+def test_an_exact_estimate_opens_the_door_naming_each_skill(rcl, executor):
+    events = []
+    sub = rcl.create_subscription(SkillEvent, "/reskill/skill_events", events.append, RELIABLE)
+    time.sleep(1.0)
+    feedback = []
+    r = result_of(rcl, send(rcl, executor, task("open-loop"),
+                            lambda m: feedback.append(m.feedback)))
+    assert r.status == 4 and r.result.success, r.result.message
+    assert "door is open" in r.result.message
+    assert 0.3 < r.result.cost_m < 1.0, r.result.cost_m
+    wait_for(lambda: len(feedback) == 3, 5, "three feedbacks", spin=rcl)
+    assert [f.skill for f in feedback] == NOMINAL
+    assert all("open-loop" in f.reason and f.failure_mode == -1 for f in feedback)
+    wait_for(lambda: any(e.kind == "task" and not e.start for e in events), 10,
+             "the task's end event", spin=rcl)
+    framed = [(e.kind, e.skill, e.start) for e in events]
+    assert framed[0] == ("task", "open-loop", True) and framed[-1] == ("task", "open-loop", False)
+    assert framed[1:-1] == [("nominal", s, b) for s in NOMINAL for b in (True, False)]
+    stamps = [e.header.stamp.sec + 1e-9 * e.header.stamp.nanosec for e in events]
+    assert stamps == sorted(stamps)
+    rcl.destroy_subscription(sub)
+
+
+@pytest.mark.parametrize("goal, needle", [
+    (task("learnt"), 'unknown strategy "learnt"'),
+    (task("open-loop", sigma=math.nan), "sigma is NaN"),
+    (task("open-loop", max_skills=1000), "max_skills 1000"),
+    (task("open-loop", handle="no-such-handle"), "no-such-handle"),
+])
+def test_bad_goals_end_aborted_with_the_reason(rcl, executor, goal, needle):
+    r = result_of(rcl, send(rcl, executor, goal))
+    assert r.status == 6 and not r.result.success
+    assert needle in r.result.message, r.result.message
+
+
+def tcp_after(rcl, seconds):
+    poses = []
+    sub = rcl.create_subscription(PoseStamped, "/franka_robot_state_broadcaster/current_pose",
+                                  poses.append, RELIABLE)
+    wait_for(lambda: poses, 10, "a current pose", spin=rcl)
+    t = time.monotonic()
+    while time.monotonic() - t < seconds:
+        wait_for(lambda: True, 0.05, spin=rcl)
+    rcl.destroy_subscription(sub)
+    return [(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in poses]
+
+
+def test_cancel_stops_the_arm_where_it_is(rcl, executor):
+    feedback = []
+    h = send(rcl, executor, task("open-loop"), lambda m: feedback.append(m.feedback))
+    wait_for(lambda: len(feedback) >= 2, 30, "the second skill", spin=rcl)
+    cancel = h.cancel_goal_async()
+    wait_for(cancel.done, 20, "cancel response", spin=rcl)
+    assert len(cancel.result().goals_canceling) == 1
+    r = result_of(rcl, h)
+    assert r.status == 5 and not r.result.success, r.result.message  # CANCELED
+    assert "canceled" in r.result.message
+    assert len(r.result.skills) == 2
+    # The arm holds: over 1.5 s (the sim runs free without commands) it stays within 1 cm.
+    path = tcp_after(rcl, 1.5)
+    spread = max(math.dist(path[0], p) for p in path)
+    assert spread < 0.01, spread
+    # And the next goal runs.
+    r = result_of(rcl, send(rcl, executor, task("open-loop", episode=1)))
+    assert r.status == 4 and r.result.success, r.result.message
+
+
+def test_a_client_that_vanishes_mid_goal_leaves_the_executor_serving(rcl, executor, ros_domain):
+    script = """
+import os, rclpy
+from rclpy.action import ActionClient
+from reskill_msgs.action import ExecuteTask
+rclpy.init()
+n = rclpy.create_node("vanishing_client")
+c = ActionClient(n, ExecuteTask, "/reskill/execute_task")
+c.wait_for_server(timeout_sec=20)
+def gone(m):
+    print("feedback", flush=True)
+    os._exit(9)
+c.send_goal_async(ExecuteTask.Goal(strategy="open-loop", reset=True, seed=7, episode=2,
+                                   sigma=0.0), feedback_callback=gone)
+while True:
+    rclpy.spin_once(n, timeout_sec=0.1)
+"""
+    p = python(script, ros_domain)
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 9 and "feedback" in out
+    r = result_of(rcl, send(rcl, executor, task("open-loop", episode=3)))
+    assert r.status == 4 and r.result.success, r.result.message
+
+
+def sim_pid():
+    out = subprocess.run(["pgrep", "-f", "-n", str(BIN / "reskill_sim")], capture_output=True,
+                         text=True)
+    return int(out.stdout.split()[0]) if out.stdout.strip() else None
+
+
+def test_the_sim_killed_mid_goal_aborts_it_and_is_restarted(rcl, executor, work):
+    feedback = []
+    h = send(rcl, executor, task("open-loop", episode=4), lambda m: feedback.append(m.feedback))
+    wait_for(lambda: feedback, 30, "the first skill", spin=rcl)
+    pid = sim_pid()
+    os.kill(pid, signal.SIGKILL)
+    r = result_of(rcl, h, timeout=60)
+    assert r.status == 6 and not r.result.success
+    assert "robot" in r.result.message, r.result.message
+    wait_for(lambda: sim_pid() not in (None, pid), 20, "a restarted reskill_sim")
+    r = result_of(rcl, send(rcl, executor, task("open-loop", episode=5)))
+    assert r.status == 4 and r.result.success, r.result.message
+
+
+def test_a_model_trained_through_the_trainer_is_used_without_a_restart(rcl, executor, work):
+    models = []
+    sub = rcl.create_subscription(ModelInfo, "/reskill/model", models.append, LATCHED)
+    trainer = ActionClient(rcl, TrainRecoveries, "/reskill/train_recoveries")
+    assert trainer.wait_for_server(timeout_sec=20)
+    out = str(work / "model.json")
+    sent = trainer.send_goal_async(TrainRecoveries.Goal(profile=TINY, seed=-1, out=out))
+    wait_for(sent.done, 20, "training goal response", spin=rcl)
+    r = result_of(rcl, sent.result(), timeout=600)
+    assert r.status == 4 and r.result.success, r.result.message
+    sha = r.result.model.sha256
+    wait_for(lambda: any(m.sha256 == sha for m in models), 20, "the model announced", spin=rcl)
+
+    def learned():
+        feedback = []
+        res = result_of(rcl, send(rcl, executor, task("learned", sigma=0.0, episode=6),
+                                  lambda m: feedback.append(m.feedback)))
+        return res, feedback
+    # The executor, monitor and classifier each load the announced model as it comes.
+    res, feedback = wait_for(lambda: (lambda x: x if x[0].result.model_sha256 == sha and
+                                      x[0].status == 4 else None)(learned()), 90,
+                             "a learned episode run with the trained model")
+    assert res.status == 4 and res.result.success, res.result.message
+    assert [f.skill for f in feedback] == NOMINAL
+    s = feedback[0].symbolic_state
+    assert list(s.names) == NOMINAL + ["goal"] and s.applicable_skill == 0
+    assert s.model_sha256 == sha
+    rcl.destroy_subscription(sub)
+
+
+def test_a_corrupt_model_is_refused_and_the_executor_keeps_its_model(rcl, executor, work):
+    logs = []
+    sub = rcl.create_subscription(Log, "/rosout", logs.append, RELIABLE)
+    models = []
+    latest = rcl.create_subscription(ModelInfo, "/reskill/model", models.append, LATCHED)
+    wait_for(lambda: models, 20, "the current model", spin=rcl)
+    current = models[-1]
+    corrupt = work / "corrupt.json"
+    corrupt.write_text("{not a model")
+    load = rcl.create_client(LoadModel, "/reskill/load_model")
+    assert load.wait_for_service(timeout_sec=20)
+    answer = load.call_async(LoadModel.Request(path=str(corrupt)))
+    wait_for(answer.done, 20, "the load_model answer", spin=rcl)
+    a = answer.result()
+    assert not a.success and "corrupt.json" in a.message, a.message
+    assert a.model.sha256 == current.sha256
+    # Announced anyway (by another trainer, say): the executor refuses it and keeps its model.
+    bad = ModelInfo(path=str(corrupt), sha256="0" * 64, profile="", loaded=True)
+    pub = rcl.create_publisher(ModelInfo, "/reskill/model", LATCHED)
+    pub.publish(bad)
+    wait_for(lambda: any(m.name == "reskill_skill_executor" and "model refused" in m.msg
+                         for m in logs), 20, "the executor refusing the model", spin=rcl)
+    r = result_of(rcl, send(rcl, executor, task("learned", episode=8)))
+    assert r.result.model_sha256 == current.sha256, r.result.message
+    pub.publish(current)  # the trainer's model again, for what follows
+    for x in (sub, latest):
+        rcl.destroy_subscription(x)
+    rcl.destroy_publisher(pub)
+    rcl.destroy_client(load)
+
+
+def trainer_pid():
+    out = subprocess.run(["pgrep", "-f", "-n", str(BIN / "reskill_recovery_trainer")],
+                         capture_output=True, text=True)
+    return int(out.stdout.split()[0]) if out.stdout.strip() else None
+
+
+def test_the_trainer_killed_mid_training_is_restarted_and_resume_ends_with_the_same_model(
+        rcl, launch, work):
+    straight = work / "straight.json"
+    subprocess.run([str(BIN / "reskill"), "train", "--config", TINY, "--budget", "4", "--json",
+                    "--out", str(straight)], check=True, capture_output=True, timeout=600)
+    trainer = ActionClient(rcl, TrainRecoveries, "/reskill/train_recoveries")
+    assert trainer.wait_for_server(timeout_sec=20)
+    out = work / "killed.json"
+    progress = []
+    goal = TrainRecoveries.Goal(profile=TINY, budget=4, seed=-1, out=str(out))
+    send(rcl, trainer, goal, lambda m: progress.append(m.feedback))
+    wait_for(lambda: len(progress) >= 2, 300, "two REPS queries", spin=rcl)
+    pid = trainer_pid()
+    os.kill(pid, signal.SIGKILL)
+    wait_for(lambda: trainer_pid() not in (None, pid), 20, "a restarted trainer")
+    assert trainer.wait_for_server(timeout_sec=20)
+    goal.resume = True
+    done = []
+    r = result_of(rcl, send(rcl, trainer, goal, lambda m: done.append(m.feedback)), timeout=600)
+    assert r.status == 4 and r.result.success, r.result.message
+    # It continued from the checkpoint: only the queries after it ran again.
+    assert done and done[0].progress.query >= 2
+    assert out.read_bytes() == straight.read_bytes()
