@@ -1,35 +1,28 @@
-"""The node set's figures (README): idle RSS of each node, CPU of the whole set at
-real_time_factor 1, belief in -> symbolic state out and failure state -> recovery command out
-(p50, p99). Run after `cargo build --release` and `source target/ros/env.sh`:
+"""The node set's RSS and CPU per node at real_time_factor 1, idle and running learned
+episodes (README; the latencies are nodes/examples/node_set_bench.rs, from a Rust peer, since
+an rclpy peer cannot keep up with 1 kHz beliefs). Run after `cargo build --release` and
+`source target/ros/env.sh`:
 
-    python benches/node_set.py MODEL.json [--episodes 30]
+    python benches/node_set.py MODEL.json [--episodes 3]
 
-It starts `reskill launch --model MODEL` on ROS domain 176 (DDS on loopback). The set idles 20 s
-at real_time_factor 1 for RSS and CPU; then, in lockstep (config/evaluation.yaml), learned
-episodes at sigma 2 cm until their failures give the recovery latencies: from the symbolic state
-that judged a belief a failure (as rclpy receives it) to the first equilibrium pose of the
-recovery the executor chose from it."""
+It starts `reskill launch --model MODEL` on ROS domain 176 (DDS on loopback), lets the set idle
+20 s, then runs learned episodes at sigma 2 cm through /reskill/execute_task."""
 
 import argparse
 import os
 import pathlib
 import signal
-import statistics
 import subprocess
 import time
 
 import rclpy
 from rclpy.action import ActionClient
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from geometry_msgs.msg import PoseStamped
 from reskill_msgs.action import ExecuteTask
-from reskill_msgs.msg import Belief, SkillEvent, SymbolicState
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = ROOT / "target" / "release"
 DOMAIN = "176"
-QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 NODES = ["reskill_sim", "reskill_state_estimator", "reskill_precondition_monitor",
          "reskill_failure_classifier", "reskill_skill_executor", "reskill_recovery_trainer"]
 
@@ -50,11 +43,6 @@ def rss_mb(pid):
 def cpu_s(pid):
     fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def pct(xs, q):
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, int(q * len(xs)))]
 
 
 def launch(model, *extra):
@@ -113,69 +101,9 @@ def at_real_time(model, seconds=20.0, episodes=3):
     stop(p)
 
 
-def latencies(model, episodes):
-    os.environ["ROS_DOMAIN_ID"] = DOMAIN
-    p = launch(model, "--params", str(ROOT / "config" / "evaluation.yaml"))
-    rclpy.init()
-    n = rclpy.create_node("reskill_bench_peer")
-    got = {"belief": {}, "symbolic": {}, "failure": {}, "events": [], "poses": []}
-
-    def on_belief(m):
-        got["belief"][(m.header.stamp.sec, m.header.stamp.nanosec)] = time.perf_counter()
-
-    def on_symbolic(m):
-        k = (m.header.stamp.sec, m.header.stamp.nanosec)
-        got["symbolic"][k] = time.perf_counter()
-        if m.failure:
-            got["failure"][k] = time.perf_counter()
-
-    n.create_subscription(Belief, "/reskill/belief", on_belief, QOS)
-    n.create_subscription(SymbolicState, "/reskill/symbolic_state", on_symbolic, QOS)
-    n.create_subscription(SkillEvent, "/reskill/skill_events",
-                          lambda m: got["events"].append((time.perf_counter(), m)), QOS)
-    n.create_subscription(PoseStamped, "/cartesian_impedance_example_controller/equilibrium_pose",
-                          lambda m: got["poses"].append(time.perf_counter()), QOS)
-    client = ActionClient(n, ExecuteTask, "/reskill/execute_task")
-    assert client.wait_for_server(timeout_sec=20)
-    recovery_latency = []
-    t0 = time.monotonic()
-    for i in range(episodes):
-        feedback = []
-        f = client.send_goal_async(ExecuteTask.Goal(strategy="learned", reset=True, seed=11,
-                                                    episode=i, sigma=0.02),
-                                   feedback_callback=lambda m: feedback.append(
-                                       (time.perf_counter(), m.feedback)))
-        rclpy.spin_until_future_complete(n, f, timeout_sec=30)
-        r = f.result().get_result_async()
-        rclpy.spin_until_future_complete(n, r, timeout_sec=120)
-        for t, fb in feedback:
-            if fb.failure_mode < 0:
-                continue
-            s = fb.symbolic_state.header.stamp
-            judged = got["failure"].get((s.sec, s.nanosec))
-            first_pose = next((x for x in got["poses"] if x > t), None)
-            if judged is not None and first_pose is not None:
-                recovery_latency.append(first_pose - judged)
-    wall = time.monotonic() - t0
-    belief_latency = [got["symbolic"][k] - t for k, t in got["belief"].items()
-                      if k in got["symbolic"]]
-    print(f"belief in -> symbolic state out ({len(belief_latency)} beliefs): "
-          f"p50 {1e3 * pct(belief_latency, 0.5):.2f} ms, p99 {1e3 * pct(belief_latency, 0.99):.2f} ms")
-    if recovery_latency:
-        print(f"failure state -> recovery command ({len(recovery_latency)} failures): "
-              f"p50 {1e3 * pct(recovery_latency, 0.5):.1f} ms, "
-              f"p99 {1e3 * pct(recovery_latency, 0.99):.1f} ms")
-    print(f"{episodes} learned episodes through the nodes in {wall:.1f} s "
-          f"({60 * episodes / wall:.0f} episodes/min)")
-    n.destroy_node()
-    rclpy.shutdown()
-    stop(p)
-
-
 if __name__ == "__main__":
     a = argparse.ArgumentParser()
     a.add_argument("model")
-    a.add_argument("--episodes", type=int, default=30)
+    a.add_argument("--episodes", type=int, default=3)
     args = a.parse_args()
-    at_real_time(args.model)
-    latencies(args.model, args.episodes)
+    at_real_time(args.model, episodes=args.episodes)

@@ -220,7 +220,7 @@ impl NodeSet {
         }
     }
 
-    fn client<A: RosAction>(
+    pub fn client<A: RosAction>(
         &mut self,
         name: &str,
     ) -> anyhow::Result<ActionClient<A::Goal, A::Result, A::Feedback>> {
@@ -249,7 +249,7 @@ impl Drop for NodeSet {
 }
 
 /// Sends `goal` and waits for its result, passing feedback to `feedback` and watching the set.
-fn call<A: RosAction>(
+pub fn call<A: RosAction>(
     set: &mut NodeSet,
     client: &ActionClient<A::Goal, A::Result, A::Feedback>,
     goal: A::Goal,
