@@ -50,6 +50,13 @@ enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<std::ffi::OsString>,
     },
+    /// Record reskill's topics over DDS into a rosbag2-format MCAP bag. `reskill record --help`
+    /// lists its options (it runs reskill_record, built beside reskill).
+    #[command(disable_help_flag = true)]
+    Record {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
     /// Run the nominal skills open-loop under handle-position uncertainty and report the success
     /// rate (with its 95 % Wilson interval), failures by kind and the mean cost.
     Rollout {
@@ -216,18 +223,22 @@ fn task(config: &ConfigArgs, handle_name: &str) -> Result<Task, InputError> {
     })
 }
 
+/// Runs `exe`, built beside this one, with `args`: the nodes live in the ROS side of the
+/// workspace, and the learning stack has no ROS.
+fn ros_command(exe: &str, args: Vec<std::ffi::OsString>) -> anyhow::Result<()> {
+    use std::os::unix::process::CommandExt;
+    let exe = std::env::current_exe()?.with_file_name(exe);
+    let e = std::process::Command::new(&exe).args(args).exec();
+    Err(anyhow::anyhow!(
+        "{}: {e} (cargo build --release builds it beside reskill)",
+        exe.display()
+    ))
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Launch { args } => {
-            // The nodes live in the ROS side of the workspace; the learning stack has no ROS.
-            use std::os::unix::process::CommandExt;
-            let exe = std::env::current_exe()?.with_file_name("reskill_launch");
-            let e = std::process::Command::new(&exe).args(args).exec();
-            return Err(anyhow::anyhow!(
-                "{}: {e} (cargo build --release builds it beside reskill)",
-                exe.display()
-            ));
-        }
+        Command::Launch { args } => return ros_command("reskill_launch", args),
+        Command::Record { args } => return ros_command("reskill_record", args),
         Command::Train {
             config,
             out,

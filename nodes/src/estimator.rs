@@ -38,6 +38,7 @@ use reskill_msgs::sensor_msgs::JointState;
 use reskill_msgs::std_msgs::Header;
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Node, ParameterValue, Publisher, Subscription};
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -65,9 +66,15 @@ pub struct HandleFilter {
     /// In `protocol` mode, observations stamped before the last action (ns) are of the state
     /// before it: they do not count toward the estimate after it.
     since_ns: i64,
+    /// The latest observations (`protocol`): one stamped after an action can arrive before the
+    /// action's event does, and then counts once the event comes, whatever the arrival order.
+    recent: VecDeque<(i64, Vector3<f64>, Matrix3<f64>)>,
     observations: u64,
     actions: u32,
 }
+
+/// Observations `recent` holds.
+const RECENT: usize = 64;
 
 impl HandleFilter {
     pub fn new(mode: Mode, process_noise: f64, action_noise: f64, max_window: u64) -> Self {
@@ -79,6 +86,7 @@ impl HandleFilter {
             estimate: None,
             last_ns: 0,
             since_ns: i64::MIN,
+            recent: VecDeque::new(),
             observations: 0,
             actions: 0,
         }
@@ -91,6 +99,33 @@ impl HandleFilter {
 
     /// An observation `z` with covariance `r`, taken at `stamp_ns`.
     pub fn observe(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) {
+        if self.mode == Mode::Protocol {
+            if self.recent.len() == RECENT {
+                self.recent.pop_front();
+            }
+            self.recent.push_back((stamp_ns, z, r));
+        }
+        self.apply(z, r, stamp_ns);
+    }
+
+    /// The estimate after the robot's action or task start at `since_ns`, from the observations
+    /// already received that were taken since, in stamp order.
+    fn start_window(&mut self) {
+        self.estimate = None;
+        self.observations = 0;
+        let mut since: Vec<_> = self
+            .recent
+            .iter()
+            .filter(|(t, ..)| *t >= self.since_ns)
+            .copied()
+            .collect();
+        since.sort_by_key(|(t, ..)| *t);
+        for (t, z, r) in since {
+            self.apply(z, r, t);
+        }
+    }
+
+    fn apply(&mut self, z: Vector3<f64>, r: Matrix3<f64>, stamp_ns: i64) {
         if self.mode == Mode::Protocol
             && (self.observations >= self.window() || stamp_ns < self.since_ns)
         {
@@ -134,19 +169,15 @@ impl HandleFilter {
                     *p += Matrix3::identity() * self.action_noise;
                 }
             }
-            Mode::Protocol => {
-                self.estimate = None;
-                self.observations = 0;
-            }
+            Mode::Protocol => self.start_window(),
         }
     }
 
     /// A new task, started at `stamp_ns`: forget the handle and the actions.
     pub fn restart(&mut self, stamp_ns: i64) {
         self.since_ns = stamp_ns;
-        self.estimate = None;
-        self.observations = 0;
         self.actions = 0;
+        self.start_window();
     }
 
     pub fn estimate(&self) -> Option<(Vector3<f64>, Matrix3<f64>)> {
@@ -666,12 +697,14 @@ mod tests {
         let perception = SimulatedEstimator::new(SIGMA);
         let truth = Vector3::new(0.6, 0.05, 0.8);
         let mut f = HandleFilter::new(Mode::Protocol, 1e-3, 1e-3, 256);
+        let mut t = 0;
         for k in 0..4u32 {
             assert_eq!(f.actions(), k);
             assert_eq!(f.window(), 4u64.pow(k));
             // Twice the window: the estimate is held once it has its observations.
-            for n in 0..2 * f.window() {
-                f.observe(perception.estimate(&truth, &mut rng), r(), n as i64);
+            for _ in 0..2 * f.window() {
+                t += 1;
+                f.observe(perception.estimate(&truth, &mut rng), r(), t);
             }
             let (_, p) = f.estimate().unwrap();
             let sigma = p[(0, 0)].sqrt();
@@ -679,11 +712,32 @@ mod tests {
                 (sigma * 2f64.powi(k as i32) / SIGMA - 1.0).abs() < 1e-9,
                 "k {k}: {sigma}"
             );
-            f.action(0);
+            t += 1;
+            f.action(t);
             assert!(f.estimate().is_none(), "a fresh estimate after an action");
         }
-        f.restart(0);
+        f.restart(t + 1);
         assert_eq!((f.actions(), f.window()), (0, 1));
+    }
+
+    #[test]
+    fn an_observation_that_overtakes_the_actions_event_counts_after_the_action() {
+        let mut f = HandleFilter::new(Mode::Protocol, 0.0, 0.0, 256);
+        let (before, after) = (Vector3::new(0.6, 0.0, 0.8), Vector3::new(0.7, 0.0, 0.8));
+        f.observe(before, r(), 10);
+        // The action ends at 20; observations taken at 25 and 30 arrive before its event.
+        f.observe(after, r(), 25);
+        f.observe(after + Vector3::new(0.0, 0.02, 0.0), r(), 30);
+        f.action(20);
+        let (x, _) = f.estimate().unwrap();
+        assert_eq!(f.observations(), 2);
+        assert!(
+            (x - (after + Vector3::new(0.0, 0.01, 0.0))).norm() < 1e-12,
+            "{x}"
+        );
+        // A task started later forgets them.
+        f.restart(40);
+        assert!(f.estimate().is_none() && f.observations() == 0);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! franka_ros2's names; [`franka::FrankaRobot`] drives any arm behind those names.
 
 pub mod action;
+pub mod bag;
 pub mod classifier;
 pub mod episodes;
 pub mod estimator;
@@ -14,6 +15,7 @@ pub mod model_watch;
 pub mod monitor;
 pub mod params;
 pub mod process;
+pub mod record;
 pub mod ros;
 pub mod sim;
 pub mod trainer;

@@ -128,18 +128,29 @@ pub fn main(
     cl: Result<crate::params::CommandLine, crate::params::ParamError>,
     run: impl FnOnce(Values, &AtomicBool) -> anyhow::Result<()>,
 ) -> std::process::ExitCode {
-    let result = (|| -> anyhow::Result<()> {
+    command(node, |stop| {
         let values = crate::params::resolve(node, declared, &cl?)?;
+        run(values, stop)
+    })
+}
+
+/// A command's `main` (`reskill launch`, `reskill record`, each node's): SIGINT and SIGTERM
+/// set the flag `run` watches; an error ends the process with status 2 and says what it was.
+pub fn command(
+    name: &str,
+    run: impl FnOnce(&AtomicBool) -> anyhow::Result<()>,
+) -> std::process::ExitCode {
+    let result = (|| -> anyhow::Result<()> {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
             .map_err(|e| anyhow::anyhow!("signal handler: {e}"))?;
-        run(values, &stop)
+        run(&stop)
     })();
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("{node}: {e:#}");
+            eprintln!("{name}: {e:#}");
             std::process::ExitCode::from(2)
         }
     }

@@ -330,3 +330,16 @@ def test_the_trainer_killed_mid_training_is_restarted_and_resume_ends_with_the_s
     # It continued from the checkpoint: only the queries after it ran again.
     assert done and done[0].progress.query >= 2
     assert out.read_bytes() == straight.read_bytes()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--model", "/no/such/model.json"], "/no/such/model.json"),
+    (["--params", "/no/such/params.yaml"], "/no/such/params.yaml"),
+    (["--evaluate"], "--evaluate needs a model"),
+    (["--seeds", "many"], "--seeds"),
+])
+def test_launch_refuses_bad_input_naming_it(ros_domain, args, needle):
+    p = start([str(BIN / "reskill"), "launch", *args], ros_domain, stdout=subprocess.PIPE,
+              stderr=subprocess.PIPE)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 2 and needle in err, (p.returncode, err)

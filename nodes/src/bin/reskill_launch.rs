@@ -3,7 +3,6 @@
 use clap::Parser;
 use reskill_nodes::launch::{self, NodeSet, Options};
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -116,17 +115,5 @@ fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)) {
-        eprintln!("reskill launch: signal handler: {e}");
-        return std::process::ExitCode::from(2);
-    }
-    match run(args, &stop) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("reskill launch: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    reskill_nodes::ros::command("reskill launch", |stop| run(args, stop))
 }

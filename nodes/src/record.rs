@@ -1,0 +1,199 @@
+//! `reskill record`: the node set's topics over DDS into a rosbag2 MCAP bag ([`crate::bag`]).
+//! Each message is taken as its type and written back in CDR, which for a given type is one
+//! byte string, so the bag holds what was sent; log time is when it arrived here, publish time
+//! its writer's source timestamp. The bag is flushed (its chunk closed) every second, so a
+//! recorder that dies leaves a bag whose completed chunks read.
+
+use crate::bag::{BagError, BagWriter, Qos};
+use crate::model_watch::subscribe;
+use crate::ros;
+use reskill_msgs::RosType;
+use reskill_msgs::geometry_msgs::{PoseStamped, PoseWithCovarianceStamped};
+use reskill_msgs::reskill_msgs::{
+    Belief, FailureMode, ModelInfo, SkillEvent, SymbolicState, TrainingProgress, WorldState,
+};
+use reskill_msgs::rosgraph_msgs::Clock;
+use reskill_msgs::sensor_msgs::JointState;
+use ros2_client::Node;
+use ros2_client::dds::rustdds::CDRSerializerAdapter;
+use ros2_client::dds::rustdds::no_key::SerializerAdapter;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime};
+
+/// What a subscription yields: the message in CDR and its source timestamp (ns).
+type Take = Box<dyn FnMut() -> Option<(Vec<u8>, Option<i64>)>>;
+
+/// The topics `reskill record` knows: the node set's and the arm's (franka_ros2's names).
+pub const TOPICS: [(&str, &str, Qos); 13] = [
+    (
+        "/franka/joint_states",
+        "sensor_msgs/msg/JointState",
+        Qos::Reliable,
+    ),
+    (
+        "/franka_robot_state_broadcaster/current_pose",
+        "geometry_msgs/msg/PoseStamped",
+        Qos::Reliable,
+    ),
+    (
+        "/franka_gripper/joint_states",
+        "sensor_msgs/msg/JointState",
+        Qos::Reliable,
+    ),
+    (
+        "/cartesian_impedance_example_controller/equilibrium_pose",
+        "geometry_msgs/msg/PoseStamped",
+        Qos::Reliable,
+    ),
+    (
+        "/reskill/perception/handle_pose",
+        "geometry_msgs/msg/PoseWithCovarianceStamped",
+        Qos::Reliable,
+    ),
+    (
+        "/reskill/sim/world_state",
+        "reskill_msgs/msg/WorldState",
+        Qos::Reliable,
+    ),
+    ("/reskill/belief", "reskill_msgs/msg/Belief", Qos::Reliable),
+    (
+        "/reskill/symbolic_state",
+        "reskill_msgs/msg/SymbolicState",
+        Qos::Reliable,
+    ),
+    (
+        "/reskill/failure_mode",
+        "reskill_msgs/msg/FailureMode",
+        Qos::Reliable,
+    ),
+    (
+        "/reskill/skill_events",
+        "reskill_msgs/msg/SkillEvent",
+        Qos::Reliable,
+    ),
+    ("/reskill/model", "reskill_msgs/msg/ModelInfo", Qos::Latched),
+    (
+        "/reskill/training_progress",
+        "reskill_msgs/msg/TrainingProgress",
+        Qos::Reliable,
+    ),
+    ("/clock", "rosgraph_msgs/msg/Clock", Qos::Reliable),
+];
+
+fn tap<M: Serialize + DeserializeOwned + RosType + 'static>(
+    node: &mut Node,
+    topic: &str,
+    qos: Qos,
+) -> anyhow::Result<Take> {
+    let profile = match qos {
+        Qos::Reliable => ros::reliable(10_000),
+        Qos::Latched => ros::latched(),
+    };
+    let sub = subscribe::<M>(node, topic, M::type_name(), profile)?;
+    // The encapsulation header: the representation, then the options (0).
+    let mut header = CDRSerializerAdapter::<M>::output_encoding()
+        .to_bytes()
+        .to_vec();
+    header.extend([0, 0]);
+    Ok(Box::new(move || {
+        let (m, info) = sub.take().ok()??;
+        let mut cdr = header.clone();
+        cdr.extend(CDRSerializerAdapter::<M>::to_bytes(&m).ok()?);
+        Some((cdr, info.source_timestamp().map(|t| t.to_nanos())))
+    }))
+}
+
+fn take_for(node: &mut Node, topic: &str, ty: &str, qos: Qos) -> anyhow::Result<Take> {
+    match ty {
+        "sensor_msgs/msg/JointState" => tap::<JointState>(node, topic, qos),
+        "geometry_msgs/msg/PoseStamped" => tap::<PoseStamped>(node, topic, qos),
+        "geometry_msgs/msg/PoseWithCovarianceStamped" => {
+            tap::<PoseWithCovarianceStamped>(node, topic, qos)
+        }
+        "reskill_msgs/msg/WorldState" => tap::<WorldState>(node, topic, qos),
+        "reskill_msgs/msg/Belief" => tap::<Belief>(node, topic, qos),
+        "reskill_msgs/msg/SymbolicState" => tap::<SymbolicState>(node, topic, qos),
+        "reskill_msgs/msg/FailureMode" => tap::<FailureMode>(node, topic, qos),
+        "reskill_msgs/msg/SkillEvent" => tap::<SkillEvent>(node, topic, qos),
+        "reskill_msgs/msg/ModelInfo" => tap::<ModelInfo>(node, topic, qos),
+        "reskill_msgs/msg/TrainingProgress" => tap::<TrainingProgress>(node, topic, qos),
+        "rosgraph_msgs/msg/Clock" => tap::<Clock>(node, topic, qos),
+        _ => anyhow::bail!("{topic}: no recorder for type {ty}"),
+    }
+}
+
+/// The known topics named in `wanted` (all when empty), or which one is not known.
+pub fn select(wanted: &[String]) -> anyhow::Result<Vec<(&'static str, &'static str, Qos)>> {
+    if wanted.is_empty() {
+        return Ok(TOPICS.to_vec());
+    }
+    wanted
+        .iter()
+        .map(|w| {
+            TOPICS
+                .iter()
+                .find(|(t, ..)| t == w)
+                .copied()
+                .ok_or_else(|| {
+                    let known: Vec<_> = TOPICS.iter().map(|(t, ..)| *t).collect();
+                    anyhow::anyhow!(
+                        "--topics: {w} is not a topic reskill records (it records {})",
+                        known.join(", ")
+                    )
+                })
+        })
+        .collect()
+}
+
+fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Records `topics` into `out` until `stop` is set or `duration` has passed; the count of
+/// messages per topic.
+pub fn record(
+    out: &Path,
+    topics: &[(&'static str, &'static str, Qos)],
+    duration: Option<Duration>,
+    stop: &AtomicBool,
+) -> anyhow::Result<Vec<(&'static str, u64)>> {
+    let mut bag = BagWriter::create(out)?;
+    let context = ros::context()?;
+    let mut node = ros::node(&context, "reskill_record", &Default::default(), |_, _| {
+        Ok(())
+    })?;
+    ros::spin(&mut node)?;
+    let mut taps = Vec::new();
+    for &(topic, ty, qos) in topics {
+        let channel = bag.add_topic(topic, ty, qos)?;
+        taps.push((topic, channel, take_for(&mut node, topic, ty, qos)?, 0u64));
+    }
+    let started = Instant::now();
+    let mut flushed = Instant::now();
+    while !stop.load(Ordering::Relaxed) && duration.is_none_or(|d| started.elapsed() < d) {
+        let mut any = false;
+        for (_, channel, take, count) in &mut taps {
+            while let Some((cdr, sent)) = take() {
+                let log = now_ns();
+                let publish = sent.map_or(log, |t| t.max(0) as u64);
+                bag.write(*channel, log, publish, &cdr)?;
+                *count += 1;
+                any = true;
+            }
+        }
+        if flushed.elapsed() > Duration::from_secs(1) {
+            bag.flush()?;
+            flushed = Instant::now();
+        }
+        if !any {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+    bag.finish().map_err(|e: BagError| anyhow::anyhow!(e))?;
+    Ok(taps.into_iter().map(|(t, _, _, n)| (t, n)).collect())
+}

@@ -1,0 +1,133 @@
+"""`reskill record` from the sim and the state estimator over DDS, read back by the public
+Python MCAP readers (mcap, mcap-ros2-support) and by rclpy's deserializer: rosbag2's profile,
+schemas, channels, QoS metadata, zstd chunks, statistics and the rosbag2 metadata record; a
+recorder killed mid-recording leaves its completed chunks readable; bad input is refused."""
+
+import signal
+import subprocess
+import time
+
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.records import Message
+from mcap_ros2.decoder import DecoderFactory
+from rclpy.serialization import deserialize_message
+
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from reskill_msgs.msg import Belief, WorldState
+from sensor_msgs.msg import JointState
+
+from conftest import BIN, ROOT, Sim, start
+
+TOPICS = {
+    "/franka/joint_states": JointState,
+    "/franka_robot_state_broadcaster/current_pose": PoseStamped,
+    "/reskill/perception/handle_pose": PoseWithCovarianceStamped,
+    "/reskill/sim/world_state": WorldState,
+    "/reskill/belief": Belief,
+}
+TYPES = {
+    "/franka/joint_states": "sensor_msgs/msg/JointState",
+    "/franka_robot_state_broadcaster/current_pose": "geometry_msgs/msg/PoseStamped",
+    "/reskill/perception/handle_pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "/reskill/sim/world_state": "reskill_msgs/msg/WorldState",
+    "/reskill/belief": "reskill_msgs/msg/Belief",
+}
+
+
+@pytest.fixture(scope="module")
+def streams(ros_domain, tmp_path_factory):
+    """The sim at real time and the state estimator, publishing every topic above."""
+    logs = tmp_path_factory.mktemp("bag_nodes")
+    sim = Sim(ros_domain, "--params", str(ROOT / "config" / "sim.yaml"))
+    with open(logs / "estimator.log", "w") as err:
+        est = start([str(BIN / "reskill_state_estimator"), "--params",
+                     str(ROOT / "config" / "nodes.yaml")], ros_domain,
+                    stdout=subprocess.DEVNULL, stderr=err)
+    yield
+    est.terminate()
+    est.wait(timeout=10)
+    sim.stop()
+
+
+def record(ros_domain, out, *args):
+    return start([str(BIN / "reskill"), "record", "--out", str(out), "--topics",
+                  ",".join(TOPICS), *args], ros_domain, stdout=subprocess.PIPE,
+                 stderr=subprocess.PIPE)
+
+
+def test_a_recorded_bag_reads_in_the_mcap_readers_and_rclpy(ros_domain, streams, tmp_path):
+    out = tmp_path / "run.mcap"
+    p = record(ros_domain, out, "--duration", "6")
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == 0, stderr
+    with open(out, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        header = reader.get_header()
+        assert header.profile == "ros2"
+        summary = reader.get_summary()
+        assert {c.topic for c in summary.channels.values()} == set(TOPICS)
+        for c in summary.channels.values():
+            schema = summary.schemas[c.schema_id]
+            assert schema.encoding == "ros2msg" and c.message_encoding == "cdr"
+            assert schema.name == TYPES[c.topic]
+            qos = yaml.safe_load(c.metadata["offered_qos_profiles"])
+            assert qos[0]["reliability"] == 1, qos
+        assert all(ci.compression == "zstd" for ci in summary.chunk_indexes)
+        counts = summary.statistics.channel_message_counts
+        by_topic = {summary.channels[k].topic: n for k, n in counts.items()}
+        # Joint states come at the 100 Hz physics rate for at least 4 of the 6 s.
+        assert by_topic["/franka/joint_states"] > 400, by_topic
+        assert all(n > 0 for n in by_topic.values()), by_topic
+        decoded = 0
+        for schema, channel, message, ros_msg in reader.iter_decoded_messages():
+            ours = deserialize_message(message.data, TOPICS[channel.topic])
+            assert ours.header.stamp.sec == ros_msg.header.stamp.sec
+            assert ours.header.stamp.nanosec == ros_msg.header.stamp.nanosec
+            if channel.topic == "/reskill/belief":
+                assert list(ours.state) == list(ros_msg.state)
+                assert list(ours.names)[:2] == ["q1", "q2"]
+            if channel.topic == "/franka/joint_states":
+                assert list(ours.position) == list(ros_msg.position)
+            assert message.log_time >= message.publish_time - 10**9
+            decoded += 1
+        assert decoded == sum(counts.values())
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        info = yaml.safe_load(meta["rosbag2"]["serialized_metadata"])
+        bag = info["rosbag2_bagfile_information"]
+        assert bag["storage_identifier"] == "mcap" and bag["message_count"] == decoded
+        listed = {t["topic_metadata"]["name"]: t["message_count"]
+                  for t in bag["topics_with_message_count"]}
+        assert listed == by_topic
+    # What the recorder printed agrees.
+    assert f"{decoded} messages" in stdout
+
+
+def test_a_killed_recorder_leaves_its_completed_chunks_readable(ros_domain, streams, tmp_path):
+    out = tmp_path / "killed.mcap"
+    p = record(ros_domain, out)
+    time.sleep(4.0)
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=10)
+    messages = 0
+    with open(out, "rb") as f:
+        try:
+            for r in StreamReader(f).records:
+                messages += isinstance(r, Message)
+        except Exception:
+            pass  # the file ends where the recorder died, without its summary
+    assert messages > 100, messages
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--out", "/tmp/x.mcap", "--topics", "/no/such/topic"], "/no/such/topic"),
+    (["--out", "/tmp/x.mcap", "--duration", "-1"], "--duration"),
+    (["--out", "/no/such/dir/x.mcap", "--duration", "1"], "/no/such/dir/x.mcap"),
+])
+def test_bad_input_is_refused_naming_it(ros_domain, args, needle):
+    p = start([str(BIN / "reskill"), "record", *args], ros_domain, stdout=subprocess.PIPE,
+              stderr=subprocess.PIPE)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 2 and needle in err, err
