@@ -57,6 +57,13 @@ enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<std::ffi::OsString>,
     },
+    /// Publish a rosbag2-format MCAP bag over DDS, with /clock and the recorded QoS. `reskill
+    /// play --help` lists its options (it runs reskill_play, built beside reskill).
+    #[command(disable_help_flag = true)]
+    Play {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
     /// Run the nominal skills open-loop under handle-position uncertainty and report the success
     /// rate (with its 95 % Wilson interval), failures by kind and the mean cost.
     Rollout {
@@ -239,6 +246,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Launch { args } => return ros_command("reskill_launch", args),
         Command::Record { args } => return ros_command("reskill_record", args),
+        Command::Play { args } => return ros_command("reskill_play", args),
         Command::Train {
             config,
             out,

@@ -14,6 +14,7 @@ pub mod launch;
 pub mod model_watch;
 pub mod monitor;
 pub mod params;
+pub mod play;
 pub mod process;
 pub mod record;
 pub mod ros;

@@ -83,46 +83,67 @@ pub const TOPICS: [(&str, &str, Qos); 13] = [
     ("/clock", "rosgraph_msgs/msg/Clock", Qos::Reliable),
 ];
 
-fn tap<M: Serialize + DeserializeOwned + RosType + 'static>(
-    node: &mut Node,
-    topic: &str,
-    qos: Qos,
-) -> anyhow::Result<Take> {
-    let profile = match qos {
+/// Something to do with a message type known at run time only by its name: see [`with_type`].
+pub trait ForType {
+    type Out;
+    fn run<M: Serialize + DeserializeOwned + RosType + 'static>(self) -> Self::Out;
+}
+
+/// `f` run with the Rust type of the ROS type `ty` (`pkg/msg/Type`), if reskill has it.
+pub fn with_type<F: ForType>(ty: &str, f: F) -> Option<F::Out> {
+    Some(match ty {
+        "sensor_msgs/msg/JointState" => f.run::<JointState>(),
+        "geometry_msgs/msg/PoseStamped" => f.run::<PoseStamped>(),
+        "geometry_msgs/msg/PoseWithCovarianceStamped" => f.run::<PoseWithCovarianceStamped>(),
+        "reskill_msgs/msg/WorldState" => f.run::<WorldState>(),
+        "reskill_msgs/msg/Belief" => f.run::<Belief>(),
+        "reskill_msgs/msg/SymbolicState" => f.run::<SymbolicState>(),
+        "reskill_msgs/msg/FailureMode" => f.run::<FailureMode>(),
+        "reskill_msgs/msg/SkillEvent" => f.run::<SkillEvent>(),
+        "reskill_msgs/msg/ModelInfo" => f.run::<ModelInfo>(),
+        "reskill_msgs/msg/TrainingProgress" => f.run::<TrainingProgress>(),
+        "rosgraph_msgs/msg/Clock" => f.run::<Clock>(),
+        _ => return None,
+    })
+}
+
+/// The QoS a recorder subscribes and a player publishes with.
+pub fn profile(qos: Qos) -> ros2_client::QosProfile {
+    match qos {
         Qos::Reliable => ros::reliable(10_000),
         Qos::Latched => ros::latched(),
-    };
-    let sub = subscribe::<M>(node, topic, M::type_name(), profile)?;
-    // The encapsulation header: the representation, then the options (0).
-    let mut header = CDRSerializerAdapter::<M>::output_encoding()
-        .to_bytes()
-        .to_vec();
-    header.extend([0, 0]);
-    Ok(Box::new(move || {
-        let (m, info) = sub.take().ok()??;
-        let mut cdr = header.clone();
-        cdr.extend(CDRSerializerAdapter::<M>::to_bytes(&m).ok()?);
-        Some((cdr, info.source_timestamp().map(|t| t.to_nanos())))
-    }))
+    }
+}
+
+/// A subscription to a topic that yields each message in CDR.
+struct Tap<'a> {
+    node: &'a mut Node,
+    topic: &'a str,
+    qos: Qos,
+}
+
+impl ForType for Tap<'_> {
+    type Out = anyhow::Result<Take>;
+
+    fn run<M: Serialize + DeserializeOwned + RosType + 'static>(self) -> Self::Out {
+        let sub = subscribe::<M>(self.node, self.topic, M::type_name(), profile(self.qos))?;
+        // The encapsulation header: the representation, then the options (0).
+        let mut header = CDRSerializerAdapter::<M>::output_encoding()
+            .to_bytes()
+            .to_vec();
+        header.extend([0, 0]);
+        Ok(Box::new(move || {
+            let (m, info) = sub.take().ok()??;
+            let mut cdr = header.clone();
+            cdr.extend(CDRSerializerAdapter::<M>::to_bytes(&m).ok()?);
+            Some((cdr, info.source_timestamp().map(|t| t.to_nanos())))
+        }))
+    }
 }
 
 fn take_for(node: &mut Node, topic: &str, ty: &str, qos: Qos) -> anyhow::Result<Take> {
-    match ty {
-        "sensor_msgs/msg/JointState" => tap::<JointState>(node, topic, qos),
-        "geometry_msgs/msg/PoseStamped" => tap::<PoseStamped>(node, topic, qos),
-        "geometry_msgs/msg/PoseWithCovarianceStamped" => {
-            tap::<PoseWithCovarianceStamped>(node, topic, qos)
-        }
-        "reskill_msgs/msg/WorldState" => tap::<WorldState>(node, topic, qos),
-        "reskill_msgs/msg/Belief" => tap::<Belief>(node, topic, qos),
-        "reskill_msgs/msg/SymbolicState" => tap::<SymbolicState>(node, topic, qos),
-        "reskill_msgs/msg/FailureMode" => tap::<FailureMode>(node, topic, qos),
-        "reskill_msgs/msg/SkillEvent" => tap::<SkillEvent>(node, topic, qos),
-        "reskill_msgs/msg/ModelInfo" => tap::<ModelInfo>(node, topic, qos),
-        "reskill_msgs/msg/TrainingProgress" => tap::<TrainingProgress>(node, topic, qos),
-        "rosgraph_msgs/msg/Clock" => tap::<Clock>(node, topic, qos),
-        _ => anyhow::bail!("{topic}: no recorder for type {ty}"),
-    }
+    with_type(ty, Tap { node, topic, qos })
+        .unwrap_or_else(|| Err(anyhow::anyhow!("{topic}: no recorder for type {ty}")))
 }
 
 /// The known topics named in `wanted` (all when empty), or which one is not known.

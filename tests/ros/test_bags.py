@@ -4,6 +4,7 @@ schemas, channels, QoS metadata, zstd chunks, statistics and the rosbag2 metadat
 recorder killed mid-recording leaves its completed chunks readable; bad input is refused."""
 
 import signal
+import sys
 import subprocess
 import time
 
@@ -131,3 +132,83 @@ def test_bad_input_is_refused_naming_it(ros_domain, args, needle):
               stderr=subprocess.PIPE)
     out, err = p.communicate(timeout=30)
     assert p.returncode == 2 and needle in err, err
+
+
+# Playback goes to a domain of its own, apart from the live streams (Fast DDS takes <= 232).
+PLAY_DOMAIN = 229
+
+SUBSCRIBER = """
+import sys, time, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from reskill_msgs.msg import Belief
+from rosgraph_msgs.msg import Clock
+rclpy.init()
+n = rclpy.create_node("play_listener")
+got = {"belief": 0, "clock": 0, "last_clock": 0}
+qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+n.create_subscription(Belief, "/reskill/belief", lambda m: got.__setitem__("belief", got["belief"] + 1), qos)
+def on_clock(m):
+    got["clock"] += 1
+    got["last_clock"] = m.clock.sec * 10**9 + m.clock.nanosec
+n.create_subscription(Clock, "/clock", on_clock, qos)
+print("ready", flush=True)
+end = time.monotonic() + float(sys.argv[1]) if len(sys.argv) > 1 else time.monotonic() + 25
+while time.monotonic() < end:
+    rclpy.spin_once(n, timeout_sec=0.05)
+print(got["belief"], got["clock"], got["last_clock"], flush=True)
+"""
+
+
+def test_a_bag_plays_back_with_clock_on_another_domain(ros_domain, streams, tmp_path):
+    out = tmp_path / "play.mcap"
+    p = start([str(BIN / "reskill"), "record", "--out", str(out), "--topics",
+               "/reskill/belief,/reskill/sim/world_state", "--duration", "3"], ros_domain,
+              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.communicate(timeout=60)
+    assert p.returncode == 0
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    counts = {summary.channels[k].topic: n
+              for k, n in summary.statistics.channel_message_counts.items()}
+    end_ns = summary.statistics.message_end_time
+    domain = PLAY_DOMAIN
+    listener = start([sys.executable, "-c", SUBSCRIBER, "15"], domain, stdout=subprocess.PIPE,
+                     stderr=subprocess.PIPE)
+    assert listener.stdout.readline().strip() == "ready"
+    time.sleep(2.0)
+    player = start([str(BIN / "reskill"), "play", str(out), "--rate", "2", "--delay", "3"], domain,
+                   stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    said, err = player.communicate(timeout=60)
+    assert player.returncode == 0, err
+    assert f"{sum(counts.values())} messages played" in said
+    heard, _ = listener.communicate(timeout=60)
+    beliefs, clocks, last_clock = map(int, heard.split())
+    assert beliefs == counts["/reskill/belief"], (beliefs, counts)
+    assert clocks >= beliefs and last_clock == end_ns
+
+
+def test_a_cut_off_bag_plays_what_it_has_and_other_files_are_refused(ros_domain, streams,
+                                                                      tmp_path):
+    out = tmp_path / "whole.mcap"
+    p = start([str(BIN / "reskill"), "record", "--out", str(out), "--topics",
+               "/reskill/belief", "--duration", "3"], ros_domain, stdout=subprocess.PIPE,
+              stderr=subprocess.PIPE)
+    p.communicate(timeout=60)
+    cut = tmp_path / "cut.mcap"
+    data = out.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    domain = PLAY_DOMAIN
+    player = start([str(BIN / "reskill"), "play", str(cut), "--rate", "10"], domain,
+                   stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    said, err = player.communicate(timeout=60)
+    assert player.returncode == 0 and "unreadable record" in err, err
+    assert int(said.split()[0]) > 0
+    text = tmp_path / "notes.mcap"
+    text.write_text("not a bag")
+    for args, needle in [([str(text)], "not an MCAP file"),
+                         ([str(out), "--rate", "0"], "--rate"),
+                         ([str(tmp_path / "absent.mcap")], "absent.mcap")]:
+        p = start([str(BIN / "reskill"), "play", *args], domain, stdout=subprocess.PIPE,
+                  stderr=subprocess.PIPE)
+        _, err = p.communicate(timeout=30)
+        assert p.returncode == 2 and needle in err, err
