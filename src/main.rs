@@ -64,6 +64,13 @@ enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<std::ffi::OsString>,
     },
+    /// Replay a bag's beliefs through a model's precondition monitor and failure classifier,
+    /// without DDS. `reskill replay --help` lists its options (it runs reskill_replay).
+    #[command(disable_help_flag = true)]
+    Replay {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
     /// Run the nominal skills open-loop under handle-position uncertainty and report the success
     /// rate (with its 95 % Wilson interval), failures by kind and the mean cost.
     Rollout {
@@ -247,6 +254,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Launch { args } => return ros_command("reskill_launch", args),
         Command::Record { args } => return ros_command("reskill_record", args),
         Command::Play { args } => return ros_command("reskill_play", args),
+        Command::Replay { args } => return ros_command("reskill_replay", args),
         Command::Train {
             config,
             out,

@@ -17,6 +17,7 @@ pub mod params;
 pub mod play;
 pub mod process;
 pub mod record;
+pub mod replay;
 pub mod ros;
 pub mod sim;
 pub mod trainer;

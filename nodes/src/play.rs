@@ -106,6 +106,15 @@ pub fn read(path: &Path) -> anyhow::Result<Bag> {
     Ok(bag)
 }
 
+/// A message of type `M` from its CDR (encapsulation header first).
+pub fn decode<M: DeserializeOwned>(cdr: &[u8]) -> Result<M, String> {
+    let (Some(rep), Some(body)) = (cdr.get(..2), cdr.get(4..)) else {
+        return Err(format!("a message of {} bytes", cdr.len()));
+    };
+    let rep = RepresentationIdentifier::from_bytes(rep).map_err(|e| e.to_string())?;
+    CDRDeserializerAdapter::<M>::from_bytes(body, rep).map_err(|e| e.to_string())
+}
+
 /// A publisher of a topic taking CDR.
 struct Player<'a> {
     node: &'a mut Node,
@@ -120,12 +129,7 @@ impl ForType for Player<'_> {
         let publisher = advertise::<M>(self.node, self.topic, M::type_name(), profile(self.qos))?;
         let topic = self.topic.to_string();
         Ok(Box::new(move |cdr: &[u8]| {
-            let (Some(rep), Some(body)) = (cdr.get(..2), cdr.get(4..)) else {
-                return Err(format!("{topic}: a message of {} bytes", cdr.len()));
-            };
-            let rep = RepresentationIdentifier::from_bytes(rep).map_err(|e| e.to_string())?;
-            let m = CDRDeserializerAdapter::<M>::from_bytes(body, rep)
-                .map_err(|e| format!("{topic}: not a {}: {e}", M::NAME))?;
+            let m = decode::<M>(cdr).map_err(|e| format!("{topic}: not a {}: {e}", M::NAME))?;
             publisher.publish(m).map_err(|e| format!("{topic}: {e}"))
         }))
     }

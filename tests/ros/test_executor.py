@@ -7,6 +7,7 @@ and after the sim was killed mid-goal (launch restarts it); a tiny model trained
 refused while the executor keeps its own; the trainer killed mid-training, restarted by launch,
 and a resume goal ending with the model of an uninterrupted run."""
 
+import json
 import math
 import os
 import signal
@@ -299,6 +300,49 @@ def test_a_corrupt_model_is_refused_and_the_executor_keeps_its_model(rcl, execut
         rcl.destroy_subscription(x)
     rcl.destroy_publisher(pub)
     rcl.destroy_client(load)
+
+
+def test_a_recorded_episode_replays_through_its_model_to_the_same_judgements(
+        rcl, executor, ros_domain, work):
+    bag = work / "episode.mcap"
+    recorder = start([str(BIN / "reskill"), "record", "--out", str(bag), "--topics",
+                      "/reskill/belief,/reskill/symbolic_state,/reskill/skill_events,"
+                      "/reskill/sim/world_state"], ros_domain, stdout=subprocess.PIPE,
+                     stderr=subprocess.PIPE)
+    time.sleep(3.0)  # the recorder's subscriptions match
+    r = result_of(rcl, send(rcl, executor, task("learned", sigma=0.02, episode=9)))
+    assert r.status == 4, r.result.message
+    time.sleep(1.0)
+    recorder.send_signal(signal.SIGINT)
+    _, err = recorder.communicate(timeout=30)
+    assert recorder.returncode == 0, err
+    out = subprocess.run([str(BIN / "reskill"), "replay", str(bag), "--model",
+                          str(work / "model.json"), "--json"], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    episodes = [e for e in report["episodes"] if e["strategy"] == "learned"]
+    assert len(episodes) == 1, report["episodes"]
+    e = episodes[0]
+    assert e["skills"] == list(r.result.skills)
+    assert e["outcome"] == ("door open" if r.result.success else "door shut")
+    assert e["truth_agrees"] is True
+    # The model that judged them live judges every recorded belief the same on replay.
+    assert report["symbolic_compared"] > 100
+    assert report["symbolic_identical"] == report["symbolic_compared"]
+    judged = report["failure"]
+    assert sum(judged.values()) == report["beliefs"] - len(report["refused"])
+    for name, c in report["preconditions"].items():
+        assert sum(c.values()) == sum(judged.values()), name
+    # A bag without beliefs cannot be replayed.
+    empty = work / "events.mcap"
+    rec = start([str(BIN / "reskill"), "record", "--out", str(empty), "--topics",
+                 "/reskill/skill_events", "--duration", "1"], ros_domain,
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    rec.communicate(timeout=30)
+    bad = subprocess.run([str(BIN / "reskill"), "replay", str(empty), "--model",
+                          str(work / "model.json")], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "/reskill/belief" in bad.stderr, bad.stderr
 
 
 def trainer_pid():
