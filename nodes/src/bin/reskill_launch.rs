@@ -115,5 +115,12 @@ fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
+    // A job keeps DDS on this machine unless told otherwise: it needs no other host.
+    if (args.train.is_some() || args.evaluate)
+        && std::env::var_os("ROS_AUTOMATIC_DISCOVERY_RANGE").is_none()
+    {
+        // SAFETY: before any thread starts.
+        unsafe { std::env::set_var("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST") };
+    }
     reskill_nodes::ros::command("reskill launch", |stop| run(args, stop))
 }
