@@ -233,6 +233,8 @@ pub struct ExecuteTaskGoal {
     pub episode: u64,
     pub handle: String,
     pub sigma: f64,
+    /// Record the episode into this new bag (an absolute path; empty: none).
+    pub bag: String,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -156,6 +156,7 @@ fn main() -> anyhow::Result<()> {
             episode: i,
             handle: String::new(),
             sigma: 0.02,
+            bag: String::new(),
         };
         launch::call::<ExecuteTask>(&mut set, &client, goal, &stop, |f| {
             if f.failure_mode >= 0 {

@@ -32,6 +32,8 @@ pub enum BagError {
         path: PathBuf,
         source: mcap::McapError,
     },
+    #[error("{0}: the file exists already, and a bag is never written over")]
+    Exists(PathBuf),
     #[error(
         "no definition of {0} (looked in AMENT_PREFIX_PATH's share/PKG/msg and msgs/ of this project)"
     )]
@@ -160,7 +162,10 @@ impl BagWriter {
             path: path.to_path_buf(),
             source,
         };
-        let file = File::create(path).map_err(io)?;
+        let file = File::create_new(path).map_err(|e| match e.kind() {
+            std::io::ErrorKind::AlreadyExists => BagError::Exists(path.to_path_buf()),
+            _ => io(e),
+        })?;
         let writer = mcap::WriteOptions::new()
             .profile("ros2")
             .library("reskill")

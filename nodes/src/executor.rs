@@ -12,6 +12,7 @@
 //! the next control step holds the measured pose instead of the skill's next target.
 
 use crate::action::{Arrival, Goals};
+use crate::episode_bag::EpisodeBags;
 use crate::franka::{FrankaRobot, Names};
 use crate::model_watch::{self, Loaded, ModelWatch, advertise, read_at_start, subscribe};
 use crate::params::{self, Declared, Get, Values};
@@ -32,6 +33,7 @@ use ros2_client::action::{GoalInfo, GoalStatusEnum};
 use ros2_client::builtin_interfaces::Time;
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Client, Node, ParameterValue, Publisher, ServiceMapping, Subscription};
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
@@ -271,7 +273,28 @@ impl ExecutorNode {
         if goal.reset && goal.sigma.is_nan() {
             return Err("sigma is NaN".into());
         }
+        if !goal.bag.is_empty() {
+            check_bag(Path::new(&goal.bag))?;
+        }
         Ok(strategy)
+    }
+}
+
+/// Why a goal's bag cannot be written, if it cannot: the executor's working directory is not
+/// its caller's, and a bag already there is not written over.
+fn check_bag(bag: &Path) -> Result<(), String> {
+    let b = bag.display();
+    if !bag.is_absolute() {
+        return Err(format!("bag {b}: not an absolute path"));
+    }
+    if bag.exists() {
+        return Err(format!(
+            "bag {b}: the file exists already, and a bag is never written over"
+        ));
+    }
+    match bag.parent() {
+        Some(dir) if dir.is_dir() => Ok(()),
+        _ => Err(format!("bag {b}: no such directory")),
     }
 }
 
@@ -281,6 +304,30 @@ fn refusal(message: String) -> ExecuteTaskResult {
         message,
         ..Default::default()
     }
+}
+
+/// The facts of an episode its bag's metadata keeps (rosbag2's `custom_data`).
+fn facts(job: &Job, result: &ExecuteTaskResult, outcome: &str) -> Vec<(String, String)> {
+    let g = &job.goal;
+    let mut facts = vec![
+        ("reskill.strategy", job.strategy.name().to_string()),
+        ("reskill.outcome", outcome.to_string()),
+        ("reskill.success", result.success.to_string()),
+        ("reskill.message", result.message.clone()),
+        ("reskill.skills", result.skills.join(",")),
+        ("reskill.recoveries", result.recoveries.join(",")),
+        ("reskill.cost_m", format!("{:.4}", result.cost_m)),
+        ("reskill.model_sha256", result.model_sha256.clone()),
+    ];
+    if g.reset {
+        facts.extend([
+            ("reskill.seed", g.seed.to_string()),
+            ("reskill.episode", g.episode.to_string()),
+            ("reskill.handle", g.handle.clone()),
+            ("reskill.sigma", g.sigma.to_string()),
+        ]);
+    }
+    facts.into_iter().map(|(k, v)| (k.to_string(), v)).collect()
 }
 
 /// Why an episode ended early.
@@ -310,6 +357,8 @@ struct Arm {
     protocol: bool,
     max_observations: u64,
     timeout: Duration,
+    /// The recorder of goals' bags, from the first goal with one.
+    bags: Option<EpisodeBags>,
 }
 
 /// A judged belief: the belief, the monitor's symbolic state and, on a failure, the mode.
@@ -374,6 +423,7 @@ impl Arm {
             protocol: values.string("estimator") == "protocol",
             max_observations: values.integer("protocol_max_observations") as u64,
             timeout: Duration::from_secs_f64(values.double("judgement_timeout")),
+            bags: None,
         })
     }
 
@@ -400,23 +450,40 @@ impl Arm {
         };
         let outcome = self.run(job, reports, &mut result);
         result.cost_m = self.robot.path_length();
-        match outcome {
+        let (status, outcome) = match outcome {
             Ok(message) => {
                 result.message = message;
-                (GoalStatusEnum::Succeeded, result)
+                let outcome = if result.success {
+                    "door open"
+                } else {
+                    "door shut"
+                };
+                (GoalStatusEnum::Succeeded, outcome)
             }
             Err(Halt::Canceled) => {
                 self.robot.hold();
                 result.message = "canceled: the arm holds where it was".into();
-                (GoalStatusEnum::Canceled, result)
+                (GoalStatusEnum::Canceled, "canceled")
             }
             Err(Halt::Failed(why)) => {
                 self.robot.hold();
                 let _ = reports.send(Report::Log(LogLevel::Error, format!("task aborted: {why}")));
                 result.message = why;
-                (GoalStatusEnum::Aborted, result)
+                (GoalStatusEnum::Aborted, "aborted")
+            }
+        };
+        if let Some(bags) = self.bags.as_ref().filter(|_| !job.goal.bag.is_empty()) {
+            let facts = facts(job, &result, outcome);
+            match bags.finish(facts) {
+                Ok(wrote) => result.message += &format!("; {wrote}"),
+                Err(why) if status == GoalStatusEnum::Succeeded => {
+                    result.message += &format!("; {why}");
+                    return (GoalStatusEnum::Aborted, result);
+                }
+                Err(_) => {}
             }
         }
+        (status, result)
     }
 
     /// The episode; its end's message, with the result filled in as it goes.
@@ -453,6 +520,12 @@ impl Arm {
             })?;
         }
         self.robot.hold();
+        if !goal.bag.is_empty() {
+            self.bags
+                .get_or_insert_with(EpisodeBags::spawn)
+                .start(goal.bag.clone().into())
+                .map_err(Halt::Failed)?;
+        }
         self.drain_judgements();
         self.event(SkillEvent::KIND_TASK, job.strategy.name(), true, -1, -1, "");
         let mut actions = 0u32;

@@ -389,14 +389,23 @@ impl Compared {
 }
 
 /// Runs every strategy's evaluation episodes (`seeds` x `episodes`) through
-/// `/reskill/execute_task` with the model at `model`, and the same episodes in-process.
+/// `/reskill/execute_task` with the model at `model`, and the same episodes in-process. With
+/// `bags`, the executor records each episode there (`STRATEGY-SEED-EPISODE.mcap`).
 pub fn evaluate(
     set: &mut NodeSet,
     model: &Path,
-    seeds: usize,
-    episodes: usize,
+    (seeds, episodes): (usize, usize),
+    bags: Option<&Path>,
     stop: &AtomicBool,
 ) -> anyhow::Result<Vec<Compared>> {
+    let bags = match bags {
+        Some(dir) => {
+            std::fs::create_dir_all(dir)
+                .map_err(|e| anyhow::anyhow!("--bag {}: {e}", dir.display()))?;
+            Some(std::path::absolute(dir)?)
+        }
+        None => None,
+    };
     let loaded = model_watch::load(model, "", "").map_err(|e| anyhow::anyhow!("model: {e}"))?;
     let state = &loaded.model.state;
     let scene = SceneConfig::load(&SceneConfig::default_file())?;
@@ -426,6 +435,10 @@ pub fn evaluate(
                     episode: i,
                     handle: state.config.handle.clone(),
                     sigma: state.config.sigma,
+                    bag: bags.as_ref().map_or(String::new(), |d| {
+                        let name = format!("{}-{seed}-{i:03}.mcap", strategy.name());
+                        d.join(name).to_string_lossy().into_owned()
+                    }),
                 };
                 // The executor follows /reskill/model: wait until it runs with this model.
                 let result = loop {
@@ -439,6 +452,10 @@ pub fn evaluate(
                     );
                     if r.model_sha256 == loaded.info.sha256 || strategy == Strategy::OpenLoop {
                         break r;
+                    }
+                    // An episode run with another model is run again, into a new bag.
+                    if !goal.bag.is_empty() {
+                        let _ = std::fs::remove_file(&goal.bag);
                     }
                     std::thread::sleep(Duration::from_millis(200));
                 };

@@ -5,6 +5,7 @@
 pub mod action;
 pub mod bag;
 pub mod classifier;
+pub mod episode_bag;
 pub mod episodes;
 pub mod estimator;
 pub mod executor;

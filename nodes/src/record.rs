@@ -175,6 +175,101 @@ fn now_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
+/// Subscriptions to the topics a bag records, on their own node: they drain into a
+/// [`Recording`] when there is one, and are dropped when not.
+pub struct Recorder {
+    node: Node,
+    taps: Vec<Take>,
+}
+
+impl Recorder {
+    pub fn new(name: &str, topics: &[(&'static str, &'static str, Qos)]) -> anyhow::Result<Self> {
+        let context = ros::context()?;
+        let mut node = ros::node(&context, name, &Default::default(), |_, _| Ok(()))?;
+        ros::spin(&mut node)?;
+        let mut taps = Vec::new();
+        for &(topic, ty, qos) in topics {
+            taps.push(take_for(&mut node, topic, ty, qos)?);
+        }
+        Ok(Recorder { node, taps })
+    }
+
+    /// The topics of `topics` no publisher of which is known yet.
+    pub fn unpublished(&self, topics: &[&str]) -> Vec<String> {
+        topics
+            .iter()
+            .filter(|t| self.node.publisher_count(t) == 0)
+            .map(|t| t.to_string())
+            .collect()
+    }
+
+    /// Takes everything that has arrived, into `into` when recording; whether anything had.
+    pub fn drain(&mut self, mut into: Option<&mut Recording>) -> anyhow::Result<bool> {
+        let mut any = false;
+        for (i, take) in self.taps.iter_mut().enumerate() {
+            while let Some((cdr, sent)) = take() {
+                any = true;
+                if let Some(r) = into.as_deref_mut() {
+                    let log = now_ns();
+                    let publish = sent.map_or(log, |t| t.max(0) as u64);
+                    r.bag.write(r.channels[i], log, publish, &cdr)?;
+                    r.counts[i] += 1;
+                }
+            }
+        }
+        if let Some(r) = into
+            && r.flushed.elapsed() > Duration::from_secs(1)
+        {
+            r.bag.flush()?;
+            r.flushed = Instant::now();
+        }
+        Ok(any)
+    }
+}
+
+/// One bag being recorded: its writer, a channel per topic of the recorder, the counts.
+pub struct Recording {
+    bag: BagWriter,
+    topics: Vec<&'static str>,
+    channels: Vec<u16>,
+    counts: Vec<u64>,
+    flushed: Instant,
+}
+
+impl Recording {
+    /// A new bag at `out` for `topics`, in the order a [`Recorder`] of them has.
+    pub fn create(
+        out: &Path,
+        topics: &[(&'static str, &'static str, Qos)],
+    ) -> anyhow::Result<Self> {
+        let mut bag = BagWriter::create(out)?;
+        let mut channels = Vec::new();
+        for &(topic, ty, qos) in topics {
+            channels.push(bag.add_topic(topic, ty, qos)?);
+        }
+        Ok(Recording {
+            bag,
+            topics: topics.iter().map(|t| t.0).collect(),
+            counts: vec![0; channels.len()],
+            channels,
+            flushed: Instant::now(),
+        })
+    }
+
+    /// A fact about the whole bag, in its metadata's `custom_data`.
+    pub fn set_custom(&mut self, key: &str, value: &str) {
+        self.bag.set_custom(key, value);
+    }
+
+    /// Writes the metadata and the summary; the count of messages per topic.
+    pub fn finish(self) -> anyhow::Result<Vec<(&'static str, u64)>> {
+        self.bag
+            .finish()
+            .map_err(|e: BagError| anyhow::anyhow!(e))?;
+        Ok(self.topics.into_iter().zip(self.counts).collect())
+    }
+}
+
 /// Records `topics` into `out` until `stop` is set or `duration` has passed; the count of
 /// messages per topic.
 pub fn record(
@@ -183,38 +278,14 @@ pub fn record(
     duration: Option<Duration>,
     stop: &AtomicBool,
 ) -> anyhow::Result<Vec<(&'static str, u64)>> {
-    let mut bag = BagWriter::create(out)?;
-    let context = ros::context()?;
-    let mut node = ros::node(&context, "reskill_record", &Default::default(), |_, _| {
-        Ok(())
-    })?;
-    ros::spin(&mut node)?;
-    let mut taps = Vec::new();
-    for &(topic, ty, qos) in topics {
-        let channel = bag.add_topic(topic, ty, qos)?;
-        taps.push((topic, channel, take_for(&mut node, topic, ty, qos)?, 0u64));
-    }
+    // The bag first: a path that cannot be written is said before DDS starts.
+    let mut recording = Recording::create(out, topics)?;
+    let mut recorder = Recorder::new("reskill_record", topics)?;
     let started = Instant::now();
-    let mut flushed = Instant::now();
     while !stop.load(Ordering::Relaxed) && duration.is_none_or(|d| started.elapsed() < d) {
-        let mut any = false;
-        for (_, channel, take, count) in &mut taps {
-            while let Some((cdr, sent)) = take() {
-                let log = now_ns();
-                let publish = sent.map_or(log, |t| t.max(0) as u64);
-                bag.write(*channel, log, publish, &cdr)?;
-                *count += 1;
-                any = true;
-            }
-        }
-        if flushed.elapsed() > Duration::from_secs(1) {
-            bag.flush()?;
-            flushed = Instant::now();
-        }
-        if !any {
+        if !recorder.drain(Some(&mut recording))? {
             std::thread::sleep(Duration::from_micros(200));
         }
     }
-    bag.finish().map_err(|e: BagError| anyhow::anyhow!(e))?;
-    Ok(taps.into_iter().map(|(t, _, _, n)| (t, n)).collect())
+    recording.finish()
 }

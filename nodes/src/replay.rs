@@ -71,7 +71,8 @@ pub struct Report {
     /// Recorded symbolic states compared (same stamp and model), and how many were identical.
     pub symbolic_compared: u64,
     pub symbolic_identical: u64,
-    /// Believed against true: per precondition, and of the failure flag.
+    /// Believed against true (the ground truth at the belief's stamp): per precondition, and of
+    /// the failure flag. Empty without ground truth in the bag.
     pub preconditions: BTreeMap<String, Confusion>,
     pub failure: Confusion,
     /// Beliefs that could not be judged, with why (the first few).
@@ -156,6 +157,22 @@ pub fn replay(bag: &Bag, model: &Loaded) -> anyhow::Result<Report> {
             _ => None,
         })
         .collect();
+    // The ground truth by stamp: a belief is set against the world at its own stamp, whatever
+    // order the recorder received the two in.
+    let truths: BTreeMap<i64, &WorldState> = recorded
+        .iter()
+        .filter_map(|(_, m)| match m {
+            Recorded::Truth(w) => Some((w.header.stamp.to_nanos(), w.as_ref())),
+            _ => None,
+        })
+        .collect();
+    let truth_at = |stamp: i64| {
+        truths
+            .range(..=stamp)
+            .next_back()
+            .or_else(|| truths.range(stamp..).next())
+            .map(|(_, w)| *w)
+    };
     let mut report = Report {
         preconditions: names
             .iter()
@@ -212,7 +229,7 @@ pub fn replay(bag: &Bag, model: &Loaded) -> anyhow::Result<Report> {
                 for (n, h) in names.iter().zip(&j.holds) {
                     *episode.held.entry(n.clone()).or_default() += u64::from(*h);
                 }
-                if let Some(w) = truth
+                if let Some(w) = truth_at(b.header.stamp.to_nanos())
                     && let Ok(t) = judge(&state.chain, &w.state)
                 {
                     for (n, (b, t)) in names.iter().zip(j.holds.iter().zip(&t.holds)) {

@@ -16,6 +16,9 @@ import time
 
 import pytest
 import rclpy
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 from rclpy.action import ActionClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -158,6 +161,8 @@ def test_an_exact_estimate_opens_the_door_naming_each_skill(rcl, executor):
     (task("open-loop", sigma=math.nan), "sigma is NaN"),
     (task("open-loop", max_skills=1000), "max_skills 1000"),
     (task("open-loop", handle="no-such-handle"), "no-such-handle"),
+    (task("open-loop", bag="episode.mcap"), "bag episode.mcap: not an absolute path"),
+    (task("open-loop", bag="/no/such/folder/e.mcap"), "no such directory"),
 ])
 def test_bad_goals_end_aborted_with_the_reason(rcl, executor, goal, needle):
     r = result_of(rcl, send(rcl, executor, goal))
@@ -343,6 +348,54 @@ def test_a_recorded_episode_replays_through_its_model_to_the_same_judgements(
     bad = subprocess.run([str(BIN / "reskill"), "replay", str(empty), "--model",
                           str(work / "model.json")], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "/reskill/belief" in bad.stderr, bad.stderr
+
+
+def test_a_goal_with_a_bag_records_its_episode_with_the_facts(rcl, executor, work):
+    bag = work / "goal-episode.mcap"
+    r = result_of(rcl, send(rcl, executor, task("learned", sigma=0.02, episode=4, bag=str(bag))))
+    assert r.status == 4, r.result.message
+    assert f"messages in {bag}" in r.result.message
+    counts, events = {}, []
+    with open(bag, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        for _, channel, _, decoded in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/reskill/skill_events":
+                events.append(decoded)
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    # Commands, the arm's states, perception, the judgements, the events and the ground truth.
+    for t in ["/cartesian_impedance_example_controller/equilibrium_pose", "/franka/joint_states",
+              "/franka_robot_state_broadcaster/current_pose", "/franka_gripper/joint_states",
+              "/reskill/perception/handle_pose", "/reskill/belief", "/reskill/symbolic_state",
+              "/reskill/skill_events", "/reskill/sim/world_state"]:
+        assert counts.get(t, 0) > 0, (t, counts)
+    if r.result.recoveries:
+        assert counts.get("/reskill/failure_mode", 0) > 0, counts
+    # This episode and no other: from the task's start to its end.
+    assert (events[0].kind, events[0].start) == ("task", True), events[0]
+    assert (events[-1].kind, events[-1].start) == ("task", False), events[-1]
+    info = yaml.safe_load(meta["rosbag2"]["serialized_metadata"])["rosbag2_bagfile_information"]
+    facts = info["custom_data"]
+    assert (facts["reskill.strategy"], facts["reskill.seed"], facts["reskill.episode"]) == \
+        ("learned", "7", "4")
+    assert facts["reskill.outcome"] == ("door open" if r.result.success else "door shut")
+    assert facts["reskill.skills"].split(",") == list(r.result.skills)
+    assert facts["reskill.model_sha256"] == r.result.model_sha256 != ""
+    out = subprocess.run([str(BIN / "reskill"), "replay", str(bag), "--model",
+                          str(work / "model.json"), "--json"], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    replayed = [e for e in report["episodes"] if e["strategy"] == "learned"]
+    assert [e["skills"] for e in replayed] == [list(r.result.skills)]
+    assert report["symbolic_compared"] > 100
+    assert report["symbolic_identical"] == report["symbolic_compared"]
+    # A bag is never written over: a second goal into it is refused, the first bag kept.
+    size = bag.stat().st_size
+    again = result_of(rcl, send(rcl, executor, task("open-loop", bag=str(bag))))
+    assert again.status == 6 and "exists already" in again.result.message, again.result.message
+    assert bag.stat().st_size == size
 
 
 def trainer_pid():

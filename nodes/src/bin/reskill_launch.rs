@@ -38,6 +38,10 @@ struct Args {
     /// Episodes per seed and strategy.
     #[arg(long, default_value_t = 15)]
     episodes: usize,
+    /// With --evaluate: the executor records each episode into a bag in this folder
+    /// (STRATEGY-SEED-EPISODE.mcap, the episode's facts in its metadata).
+    #[arg(long, requires = "evaluate")]
+    bag: Option<PathBuf>,
 }
 
 fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
@@ -87,7 +91,13 @@ fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
         println!(
             "evaluating every strategy through /reskill/execute_task ({seeds} seeds x {episodes} episodes each)"
         );
-        let compared = launch::evaluate(&mut set, model, seeds, episodes, stop)?;
+        let compared = launch::evaluate(
+            &mut set,
+            model,
+            (seeds, episodes),
+            args.bag.as_deref(),
+            stop,
+        )?;
         let table = launch::table(&compared);
         println!("\n{table}");
         std::fs::write(opts.logs.join("evaluation.md"), &table)?;
