@@ -1,7 +1,8 @@
 //! The skill executor's bags of its episodes (an `ExecuteTask` goal's `bag`): every topic
 //! `reskill record` knows ([`record::TOPICS`]: the arm's commands and states, perception, the
-//! belief, the symbolic state, the failure mode, the skill events, the ground truth), from the
-//! task's start to its end, with the episode's facts in the bag's metadata (`custom_data`).
+//! belief, the symbolic state, the failure mode, the skill events, the ground truth), from
+//! before the episode's reset to its end, with the episode's facts in the bag's metadata
+//! (`custom_data`).
 //!
 //! A recorder thread with its own node subscribes at the first goal with a bag and waits until
 //! it knows the publishers the episode needs; it then stays subscribed, so a later episode's

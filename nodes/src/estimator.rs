@@ -38,7 +38,7 @@ use reskill_msgs::sensor_msgs::JointState;
 use reskill_msgs::std_msgs::Header;
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Node, ParameterValue, Publisher, Subscription};
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -385,6 +385,11 @@ pub fn declared() -> Vec<Declared> {
             check: params::non_negative,
         },
         Declared {
+            name: "reorder_window",
+            default: Double(0.005),
+            check: params::non_negative,
+        },
+        Declared {
             name: "door_prior_sigma",
             default: Double(1.0),
             check: params::non_negative,
@@ -409,15 +414,301 @@ pub fn declared() -> Vec<Declared> {
     ]
 }
 
-pub struct EstimatorNode {
-    node: Node,
+/// An input of the estimator.
+pub enum Input {
+    Event(SkillEvent),
+    Handle(Box<PoseWithCovarianceStamped>),
+    Gripper(JointState),
+    Pose(Box<PoseStamped>),
+    Door(Box<WorldState>),
+    Joints(JointState),
+}
+
+/// An input checked, as the estimator applies it.
+enum Checked {
+    Handle(Observation, f64),
+    Gripper(f64),
+    Pose(Vector3<f64>, UnitQuaternion<f64>),
+    Door(f64, f64),
+    /// A task's start, or a robot action (a skill's end).
+    TaskStart,
+    Action,
+    Joints([f64; 7]),
+}
+
+impl Checked {
+    /// Where it goes among inputs of one instant: what the robot and perception measured, the
+    /// event the executor stamped with that instant, then the joint state that makes its belief.
+    fn rank(&self) -> u8 {
+        match self {
+            Checked::Handle(..) => 0,
+            Checked::Gripper(_) => 1,
+            Checked::Pose(..) => 2,
+            Checked::Door(..) => 3,
+            Checked::TaskStart | Checked::Action => 4,
+            Checked::Joints(_) => 5,
+        }
+    }
+}
+
+impl Input {
+    /// What it is, as a refusal names it.
+    fn what(&self) -> &'static str {
+        match self {
+            Input::Event(_) => "skill event",
+            Input::Handle(_) => "handle observation",
+            Input::Gripper(_) => "gripper joint state",
+            Input::Pose(_) => "current pose",
+            Input::Door(_) => "door state",
+            Input::Joints(_) => "joint state",
+        }
+    }
+
+    fn header(&self) -> &Header {
+        match self {
+            Input::Event(m) => &m.header,
+            Input::Handle(m) => &m.header,
+            Input::Gripper(m) => &m.header,
+            Input::Pose(m) => &m.header,
+            Input::Door(m) => &m.header,
+            Input::Joints(m) => &m.header,
+        }
+    }
+}
+
+/// Puts `inputs` (each with the time it was published, ns: its writer's source timestamp) in
+/// the order they were published, whichever topic each came on: the node takes what has
+/// arrived so, and `reskill replay` a bag's messages.
+pub fn in_publish_order(inputs: &mut [(i64, Input)]) {
+    inputs.sort_by_key(|(t, _)| *t);
+}
+
+/// Inputs held for the clock at most: past it, the oldest is applied (a joint state stream
+/// that stopped does not hold the rest for ever).
+const HELD: usize = 10_000;
+
+/// The estimator without DDS: its inputs as messages, a belief per joint state (at most one
+/// per `rate` period). Inputs are applied in the order of their stamps, the joint states
+/// being the clock: once a joint state of a later instant has come, an instant's inputs are
+/// waited for `reorder_window` more (DDS may deliver messages of different topics in another
+/// order than they were published), so a belief holds everything measured at its instant and
+/// before. What comes after that is applied as it comes. The node feeds it what arrives when
+/// it arrives, `reskill replay` a bag's messages when they were published, and both make the
+/// same beliefs.
+pub struct Estimator {
     filter: HandleFilter,
     inputs: Inputs,
+    /// Inputs waiting for the clock, by (stamp, rank, arrival).
+    held: BTreeMap<(i64, u8, u64), Checked>,
+    arrivals: u64,
+    /// The latest joint state's stamp; when (ns, of the time inputs are taken at) the clock
+    /// passed which stamp, not yet released; what is released is before `released_ns`.
+    clock_ns: Option<i64>,
+    passes: VecDeque<(i64, i64)>,
+    released_ns: i64,
+    window_ns: i64,
     joint_names: Vec<String>,
     measurement_sigma: f64,
     door_prior_var: f64,
     period_ns: i64,
-    last_published_ns: Option<i64>,
+    last_ns: Option<i64>,
+    frame_id: String,
+}
+
+impl Estimator {
+    pub fn new(values: &Values) -> Self {
+        let mode = match values.string("estimator").as_str() {
+            "protocol" => Mode::Protocol,
+            _ => Mode::Kalman,
+        };
+        let arm = values.string("arm_id");
+        let rate = values.double("rate");
+        Estimator {
+            filter: HandleFilter::new(
+                mode,
+                values.double("process_noise"),
+                values.double("action_noise").powi(2),
+                values.integer("protocol_max_observations") as u64,
+            ),
+            inputs: Inputs::default(),
+            held: BTreeMap::new(),
+            arrivals: 0,
+            clock_ns: None,
+            passes: VecDeque::new(),
+            released_ns: i64::MIN,
+            window_ns: (values.double("reorder_window") * 1e9) as i64,
+            joint_names: (1..=7).map(|i| format!("{arm}_joint{i}")).collect(),
+            measurement_sigma: values.double("measurement_sigma"),
+            door_prior_var: values.double("door_prior_sigma").powi(2),
+            period_ns: if rate > 0.0 { (1e9 / rate) as i64 } else { 0 },
+            last_ns: None,
+            frame_id: format!("{arm}_link0"),
+        }
+    }
+
+    /// Takes `input`, come at `now_ns`: the beliefs let out by then, or what was wrong with it.
+    pub fn take(
+        &mut self,
+        input: &Input,
+        now_ns: i64,
+    ) -> Result<Vec<Belief>, (&'static str, String)> {
+        let mut made = self.tick(now_ns);
+        let checked = self.check(input).map_err(|why| (input.what(), why))?;
+        let Some(checked) = checked else {
+            return Ok(made);
+        };
+        let stamp = input.header().stamp.to_nanos();
+        if let Input::Pose(m) = input
+            && !m.header.frame_id.is_empty()
+        {
+            self.frame_id.clone_from(&m.header.frame_id);
+        }
+        let is_clock = matches!(checked, Checked::Joints(_));
+        if is_clock && self.clock_ns.is_some_and(|c| stamp < c) {
+            // The clock went back (a new sim): what is held belongs to the time before.
+            made.extend(self.finish());
+            self.released_ns = i64::MIN;
+        }
+        if !is_clock && stamp < self.released_ns {
+            // Late: its instant's belief is out.
+            self.apply(stamp, checked, &mut made);
+        } else {
+            self.arrivals += 1;
+            self.held
+                .insert((stamp, checked.rank(), self.arrivals), checked);
+        }
+        if is_clock && self.clock_ns.is_none_or(|c| stamp > c) {
+            self.clock_ns = Some(stamp);
+            self.passes.push_back((now_ns, stamp));
+        }
+        while self.held.len() > HELD {
+            if let Some(((t, ..), c)) = self.held.pop_first() {
+                self.apply(t, c, &mut made);
+            }
+        }
+        made.extend(self.tick(now_ns));
+        Ok(made)
+    }
+
+    /// The beliefs whose inputs have been waited for long enough at `now_ns`.
+    pub fn tick(&mut self, now_ns: i64) -> Vec<Belief> {
+        let mut made = Vec::new();
+        while let Some(&(at, clock)) = self.passes.front() {
+            if now_ns < at.saturating_add(self.window_ns) {
+                break;
+            }
+            self.passes.pop_front();
+            self.release(clock, &mut made);
+        }
+        made
+    }
+
+    /// Everything held, applied: the end of a bag.
+    pub fn finish(&mut self) -> Vec<Belief> {
+        let mut made = Vec::new();
+        self.passes.clear();
+        self.release(i64::MAX, &mut made);
+        made
+    }
+
+    /// What `input` says, checked; `None` for an event that is not a robot action.
+    fn check(&self, input: &Input) -> Result<Option<Checked>, String> {
+        Ok(Some(match input {
+            Input::Event(e) if e.is_task_start() => Checked::TaskStart,
+            Input::Event(e) if e.is_action() => Checked::Action,
+            Input::Event(_) => return Ok(None),
+            Input::Handle(m) => Checked::Handle(
+                observation(m, self.measurement_sigma)?,
+                m.pose.covariance[35],
+            ),
+            Input::Gripper(m) => Checked::Gripper(gripper_opening(m)?),
+            Input::Pose(m) => {
+                let (p, o) = (&m.pose.position, &m.pose.orientation);
+                let q = Quaternion::new(o.w, o.x, o.y, o.z);
+                let t = Vector3::new(p.x, p.y, p.z);
+                if !(t.iter().chain(q.coords.iter()).all(|v| v.is_finite()) && q.norm() > 0.5) {
+                    return Err("not a finite pose".into());
+                }
+                Checked::Pose(t, crate::sim::unit(q))
+            }
+            Input::Door(w) => {
+                let (a, h) = (w.state[world::HANDLE_ANGLE], w.state[world::HINGE_ANGLE]);
+                if !(a.is_finite() && h.is_finite()) {
+                    return Err("the handle or hinge angle is not finite".into());
+                }
+                Checked::Door(a, h)
+            }
+            Input::Joints(m) => Checked::Joints(arm_joints(m, &self.joint_names)?),
+        }))
+    }
+
+    /// Applies what is held stamped before `until`, in order.
+    fn release(&mut self, until: i64, made: &mut Vec<Belief>) {
+        self.released_ns = self.released_ns.max(until);
+        while let Some(entry) = self.held.first_entry() {
+            if entry.key().0 >= until {
+                break;
+            }
+            let ((t, ..), c) = entry.remove_entry();
+            self.apply(t, c, made);
+        }
+    }
+
+    fn apply(&mut self, stamp_ns: i64, input: Checked, made: &mut Vec<Belief>) {
+        match input {
+            Checked::Handle(o, yaw_var) => {
+                self.filter.observe(o.position, o.covariance, stamp_ns);
+                self.inputs.door = Some((o.door, yaw_var));
+            }
+            Checked::Gripper(g) => self.inputs.gripper = Some(g),
+            Checked::Pose(t, r) => self.inputs.tcp = Some((t, r)),
+            Checked::Door(a, h) => self.inputs.door_angles = Some((a, h)),
+            Checked::TaskStart => self.filter.restart(stamp_ns),
+            Checked::Action => self.filter.action(stamp_ns),
+            Checked::Joints(q) => {
+                self.inputs.joints = Some(q);
+                made.extend(self.belief(stamp_ns));
+            }
+        }
+    }
+
+    /// The belief at the joint state stamped `ns`, unless one came less than a period before or
+    /// an input has not come yet.
+    fn belief(&mut self, ns: i64) -> Option<Belief> {
+        if self
+            .last_ns
+            .is_some_and(|last| ns >= last && ns - last < self.period_ns)
+        {
+            return None;
+        }
+        let handle = self.filter.estimate();
+        let (state, variance) = assemble(&self.inputs, handle, self.door_prior_var)?;
+        self.last_ns = Some(ns);
+        let hc = handle.map(|(_, c)| c).unwrap_or_default();
+        let mut handle_covariance = [0.0; 9];
+        for i in 0..3 {
+            for j in 0..3 {
+                handle_covariance[3 * i + j] = hc[(i, j)];
+            }
+        }
+        Some(Belief {
+            header: Header {
+                stamp: Time::from_nanos(ns),
+                frame_id: self.frame_id.clone(),
+            },
+            names: world::NAMES.map(str::to_string),
+            state,
+            variance,
+            handle_covariance,
+            observations: self.filter.observations().min(u32::MAX as u64) as u32,
+            actions: self.filter.actions(),
+        })
+    }
+}
+
+pub struct EstimatorNode {
+    node: Node,
+    estimator: Estimator,
     joint_states: Subscription<JointState>,
     current_pose: Subscription<PoseStamped>,
     gripper: Subscription<JointState>,
@@ -425,7 +716,6 @@ pub struct EstimatorNode {
     skill_events: Subscription<SkillEvent>,
     door_state: Option<Subscription<WorldState>>,
     belief: Publisher<Belief>,
-    frame_id: String,
     /// The inputs refused so far, each logged the first time: a stream of bad input does not
     /// flood rosout.
     refused: std::collections::BTreeSet<&'static str>,
@@ -433,16 +723,6 @@ pub struct EstimatorNode {
 
 impl EstimatorNode {
     pub fn new(values: Values) -> anyhow::Result<Self> {
-        let mode = match values.string("estimator").as_str() {
-            "protocol" => Mode::Protocol,
-            _ => Mode::Kalman,
-        };
-        let filter = HandleFilter::new(
-            mode,
-            values.double("process_noise"),
-            values.double("action_noise").powi(2),
-            values.integer("protocol_max_observations") as u64,
-        );
         let context = ros::context()?;
         let mut node = ros::node(&context, NODE, &values, read_at_start)?;
         let qos = ros::reliable(100);
@@ -488,17 +768,9 @@ impl EstimatorNode {
         };
         let belief = advertise(&mut node, &s("belief_topic"), Belief::type_name(), qos)?;
         ros::spin(&mut node)?;
-        let arm = s("arm_id");
-        let rate = values.double("rate");
         let me = EstimatorNode {
             node,
-            filter,
-            inputs: Inputs::default(),
-            joint_names: (1..=7).map(|i| format!("{arm}_joint{i}")).collect(),
-            measurement_sigma: values.double("measurement_sigma"),
-            door_prior_var: values.double("door_prior_sigma").powi(2),
-            period_ns: if rate > 0.0 { (1e9 / rate) as i64 } else { 0 },
-            last_published_ns: None,
+            estimator: Estimator::new(&values),
             joint_states,
             current_pose,
             gripper,
@@ -506,7 +778,6 @@ impl EstimatorNode {
             skill_events,
             door_state,
             belief,
-            frame_id: format!("{arm}_link0"),
             refused: Default::default(),
         };
         me.log(
@@ -544,110 +815,51 @@ impl EstimatorNode {
         Ok(())
     }
 
-    /// Takes what has arrived; whether anything had.
+    /// Takes what has arrived, in the order it was published; whether anything had.
     fn serve(&mut self) -> bool {
-        let mut any = false;
-        while let Ok(Some((e, _))) = self.skill_events.take() {
-            any = true;
-            let t = e.header.stamp.to_nanos();
-            if e.is_task_start() {
-                self.filter.restart(t);
-            } else if e.is_action() {
-                self.filter.action(t);
-            }
+        let mut inputs = Vec::new();
+        let published = |info: &ros2_client::MessageInfo| {
+            info.source_timestamp()
+                .map_or_else(ros::now_ns, |t| t.to_nanos())
+        };
+        // The clock first: what was published before the joint states taken has arrived by the
+        // time the other topics are read.
+        while let Ok(Some((m, i))) = self.joint_states.take() {
+            inputs.push((published(&i), Input::Joints(m)));
         }
-        while let Ok(Some((m, _))) = self.handle_pose.take() {
-            any = true;
-            match observation(&m, self.measurement_sigma) {
-                Ok(o) => {
-                    self.filter
-                        .observe(o.position, o.covariance, m.header.stamp.to_nanos());
-                    self.inputs.door = Some((o.door, m.pose.covariance[35]));
-                }
-                Err(why) => self.refuse("handle observation", why),
-            }
+        while let Ok(Some((m, i))) = self.skill_events.take() {
+            inputs.push((published(&i), Input::Event(m)));
         }
-        while let Ok(Some((m, _))) = self.gripper.take() {
-            any = true;
-            match gripper_opening(&m) {
-                Ok(g) => self.inputs.gripper = Some(g),
-                Err(why) => self.refuse("gripper joint state", why),
-            }
+        while let Ok(Some((m, i))) = self.handle_pose.take() {
+            inputs.push((published(&i), Input::Handle(Box::new(m))));
         }
-        while let Ok(Some((m, _))) = self.current_pose.take() {
-            any = true;
-            let (p, o) = (&m.pose.position, &m.pose.orientation);
-            let q = Quaternion::new(o.w, o.x, o.y, o.z);
-            let t = Vector3::new(p.x, p.y, p.z);
-            if t.iter().chain(q.coords.iter()).all(|v| v.is_finite()) && q.norm() > 0.5 {
-                self.inputs.tcp = Some((t, crate::sim::unit(q)));
-                if !m.header.frame_id.is_empty() {
-                    self.frame_id = m.header.frame_id;
-                }
-            } else {
-                self.refuse("current pose", "not a finite pose".into());
-            }
+        while let Ok(Some((m, i))) = self.gripper.take() {
+            inputs.push((published(&i), Input::Gripper(m)));
+        }
+        while let Ok(Some((m, i))) = self.current_pose.take() {
+            inputs.push((published(&i), Input::Pose(Box::new(m))));
         }
         if let Some(door_state) = &self.door_state {
-            let mut latest = None;
-            while let Ok(Some((w, _))) = door_state.take() {
-                latest = Some(w);
-            }
-            if let Some(w) = latest {
-                any = true;
-                let (a, h) = (w.state[world::HANDLE_ANGLE], w.state[world::HINGE_ANGLE]);
-                if a.is_finite() && h.is_finite() {
-                    self.inputs.door_angles = Some((a, h));
-                }
+            while let Ok(Some((m, i))) = door_state.take() {
+                inputs.push((published(&i), Input::Door(Box::new(m))));
             }
         }
-        while let Ok(Some((m, _))) = self.joint_states.take() {
-            any = true;
-            match arm_joints(&m, &self.joint_names) {
-                Ok(q) => {
-                    self.inputs.joints = Some(q);
-                    self.publish(m.header.stamp);
-                }
-                Err(why) => self.refuse("joint state", why),
+        in_publish_order(&mut inputs);
+        let now = ros::now_ns();
+        for (_, input) in &inputs {
+            match self.estimator.take(input, now) {
+                Ok(beliefs) => self.publish(beliefs),
+                Err((what, why)) => self.refuse(what, why),
             }
         }
-        any
+        let due = self.estimator.tick(now);
+        self.publish(due);
+        !inputs.is_empty()
     }
 
-    /// Publishes the belief stamped `stamp` (the joint state's), at most once per period.
-    fn publish(&mut self, stamp: Time) {
-        let ns = stamp.to_nanos();
-        if self
-            .last_published_ns
-            .is_some_and(|last| ns >= last && ns - last < self.period_ns)
-        {
-            return;
-        }
-        let handle = self.filter.estimate();
-        let Some((state, variance)) = assemble(&self.inputs, handle, self.door_prior_var) else {
-            return;
-        };
-        let hc = handle.map(|(_, c)| c).unwrap_or_default();
-        let mut handle_covariance = [0.0; 9];
-        for i in 0..3 {
-            for j in 0..3 {
-                handle_covariance[3 * i + j] = hc[(i, j)];
-            }
-        }
-        let belief = Belief {
-            header: Header {
-                stamp,
-                frame_id: self.frame_id.clone(),
-            },
-            names: world::NAMES.map(str::to_string),
-            state,
-            variance,
-            handle_covariance,
-            observations: self.filter.observations().min(u32::MAX as u64) as u32,
-            actions: self.filter.actions(),
-        };
-        if self.belief.publish(belief).is_ok() {
-            self.last_published_ns = Some(ns);
+    fn publish(&self, beliefs: Vec<Belief>) {
+        for b in beliefs {
+            let _ = self.belief.publish(b);
         }
     }
 }
@@ -800,6 +1012,121 @@ mod tests {
         inputs.door_angles = Some((0.2, 0.1));
         let (s, v) = assemble(&inputs, handle, 1.0).unwrap();
         assert_eq!((s[world::HANDLE_ANGLE], v[world::HANDLE_ANGLE]), (0.2, 0.0));
+    }
+
+    /// The inputs of `ticks` 10 ms instants of an arm moving in x, with a handle observation,
+    /// a gripper reading and door sensing each, and a skill's end at the 5th; each published at
+    /// its instant (ms of wall time = ms of robot time).
+    fn instants(ticks: i64) -> Vec<(i64, Input)> {
+        let header = |t: i64| Header {
+            stamp: Time::from_nanos(t),
+            frame_id: String::new(),
+        };
+        let mut out = Vec::new();
+        for k in 0..ticks {
+            let t = 10_000_000 * k;
+            let x = 0.4 + 0.001 * k as f64;
+            let mut pose = PoseStamped::default();
+            pose.header = header(t);
+            pose.pose.position.x = x;
+            pose.pose.orientation.w = 1.0;
+            let mut handle = PoseWithCovarianceStamped::default();
+            handle.header = header(t);
+            handle.pose.pose.position.x = 0.6 + 0.01 * (k % 3) as f64;
+            handle.pose.pose.orientation.w = 1.0;
+            for i in [0, 7, 14] {
+                handle.pose.covariance[i] = SIGMA * SIGMA;
+            }
+            let mut door = WorldState::default();
+            door.header = header(t);
+            door.state[world::HINGE_ANGLE] = 0.01 * k as f64;
+            let joints = |position: Vec<f64>| JointState {
+                header: header(t),
+                position,
+                ..Default::default()
+            };
+            out.push((t, Input::Joints(joints(vec![x; 7]))));
+            out.push((t + 1, Input::Gripper(joints(vec![0.04, 0.04]))));
+            out.push((t + 2, Input::Pose(Box::new(pose))));
+            out.push((t + 3, Input::Door(Box::new(door))));
+            out.push((t + 4, Input::Handle(Box::new(handle))));
+            if k == 5 {
+                let e = SkillEvent {
+                    header: header(t),
+                    kind: SkillEvent::KIND_NOMINAL.into(),
+                    start: false,
+                    ..Default::default()
+                };
+                out.push((t + 5, Input::Event(e)));
+            }
+        }
+        out
+    }
+
+    fn estimator(mode: &str) -> Estimator {
+        let mut values: Values = declared()
+            .into_iter()
+            .map(|d| (d.name.to_string(), d.default))
+            .collect();
+        values.insert("estimator".into(), ParameterValue::String(mode.into()));
+        Estimator::new(&values)
+    }
+
+    fn run(e: &mut Estimator, inputs: &[(i64, Input)]) -> Vec<Belief> {
+        let mut made: Vec<Belief> = Vec::new();
+        for (arrived, input) in inputs {
+            made.extend(e.take(input, *arrived).unwrap());
+        }
+        made.extend(e.finish());
+        made
+    }
+
+    #[test]
+    fn a_belief_holds_its_instant_whichever_order_dds_delivers_in() {
+        for mode in ["kalman", "protocol"] {
+            let published = instants(12);
+            let in_order = run(&mut estimator(mode), &published);
+            assert_eq!(in_order.len(), 12, "{mode}: a belief per joint state");
+            // Each belief has the arm of its own instant (joints and TCP together).
+            for (k, b) in in_order.iter().enumerate() {
+                let x = 0.4 + 0.001 * k as f64;
+                assert_eq!((b.state[0], b.state[world::TCP]), (x, x), "{mode} {k}");
+                assert_eq!(b.state[world::HINGE_ANGLE], 0.01 * k as f64);
+                assert_eq!(b.actions, u32::from(k >= 5));
+            }
+            // Each instant's messages delivered in reverse, the joint state first, and 2 ms
+            // late: within the reorder window, the same beliefs.
+            let mut shuffled: Vec<(i64, Input)> = Vec::new();
+            for chunk in published.chunk_by(|a, b| a.0 / 10_000_000 == b.0 / 10_000_000) {
+                for (t, input) in chunk.iter().rev() {
+                    shuffled.push((t + 2_000_000, clone(input)));
+                }
+            }
+            let mut e = estimator(mode);
+            assert_eq!(run(&mut e, &shuffled), in_order, "{mode}");
+            // Past the window, a late pose cannot be in its instant's belief.
+            let mut late: Vec<(i64, Input)> =
+                published.iter().map(|(t, i)| (*t, clone(i))).collect();
+            let pose = late
+                .iter()
+                .position(|(t, i)| *t > 30_000_000 && matches!(i, Input::Pose(_)))
+                .unwrap();
+            late[pose].0 += 50_000_000;
+            late.sort_by_key(|(t, _)| *t);
+            let made = run(&mut estimator(mode), &late);
+            assert_ne!(made, in_order, "{mode}");
+        }
+    }
+
+    fn clone(input: &Input) -> Input {
+        match input {
+            Input::Event(m) => Input::Event(m.clone()),
+            Input::Handle(m) => Input::Handle(m.clone()),
+            Input::Gripper(m) => Input::Gripper(m.clone()),
+            Input::Pose(m) => Input::Pose(m.clone()),
+            Input::Door(m) => Input::Door(m.clone()),
+            Input::Joints(m) => Input::Joints(m.clone()),
+        }
     }
 
     #[test]

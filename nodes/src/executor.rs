@@ -306,8 +306,14 @@ fn refusal(message: String) -> ExecuteTaskResult {
     }
 }
 
-/// The facts of an episode its bag's metadata keeps (rosbag2's `custom_data`).
-fn facts(job: &Job, result: &ExecuteTaskResult, outcome: &str) -> Vec<(String, String)> {
+/// The facts of an episode its bag's metadata keeps (rosbag2's `custom_data`), with the
+/// estimator mode the executor waits for beliefs of (replay estimates in it).
+fn facts(
+    job: &Job,
+    result: &ExecuteTaskResult,
+    outcome: &str,
+    estimator: &str,
+) -> Vec<(String, String)> {
     let g = &job.goal;
     let mut facts = vec![
         ("reskill.strategy", job.strategy.name().to_string()),
@@ -318,6 +324,7 @@ fn facts(job: &Job, result: &ExecuteTaskResult, outcome: &str) -> Vec<(String, S
         ("reskill.recoveries", result.recoveries.join(",")),
         ("reskill.cost_m", format!("{:.4}", result.cost_m)),
         ("reskill.model_sha256", result.model_sha256.clone()),
+        ("reskill.estimator", estimator.to_string()),
     ];
     if g.reset {
         facts.extend([
@@ -473,7 +480,8 @@ impl Arm {
             }
         };
         if let Some(bags) = self.bags.as_ref().filter(|_| !job.goal.bag.is_empty()) {
-            let facts = facts(job, &result, outcome);
+            let estimator = if self.protocol { "protocol" } else { "kalman" };
+            let facts = facts(job, &result, outcome, estimator);
             match bags.finish(facts) {
                 Ok(wrote) => result.message += &format!("; {wrote}"),
                 Err(why) if status == GoalStatusEnum::Succeeded => {
@@ -512,6 +520,14 @@ impl Arm {
         let mut policy = Policy::new(job.strategy, model, self.task.skills.nominal.len())
             .map_err(Halt::Failed)?;
         let mut rng = episode_rng(goal.seed ^ EXECUTOR_STREAM, goal.episode);
+        // The bag starts before the reset: the observations the estimator takes for the task's
+        // first belief may come before the task's start event does.
+        if !goal.bag.is_empty() {
+            self.bags
+                .get_or_insert_with(EpisodeBags::spawn)
+                .start(goal.bag.clone().into())
+                .map_err(Halt::Failed)?;
+        }
         if goal.reset {
             self.reset_episode(goal)?;
         } else {
@@ -520,12 +536,6 @@ impl Arm {
             })?;
         }
         self.robot.hold();
-        if !goal.bag.is_empty() {
-            self.bags
-                .get_or_insert_with(EpisodeBags::spawn)
-                .start(goal.bag.clone().into())
-                .map_err(Halt::Failed)?;
-        }
         self.drain_judgements();
         self.event(SkillEvent::KIND_TASK, job.strategy.name(), true, -1, -1, "");
         let mut actions = 0u32;

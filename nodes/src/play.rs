@@ -28,10 +28,33 @@ type Play = Box<dyn FnMut(&[u8]) -> Result<(), String>>;
 pub struct Bag {
     /// Channel id -> (topic, type, qos).
     pub topics: BTreeMap<u16, (String, String, Qos)>,
-    /// (log time ns, channel, CDR).
-    pub messages: Vec<(u64, u16, Vec<u8>)>,
+    /// (log time ns, channel, CDR, publish time ns).
+    pub messages: Vec<(u64, u16, Vec<u8>, u64)>,
     /// What could not be read, said once.
     pub warnings: Vec<String>,
+    /// The bag's own facts: the `custom_data` of its rosbag2 metadata (empty when cut off).
+    pub facts: BTreeMap<String, String>,
+}
+
+/// The `custom_data` of the `rosbag2` metadata record among `bytes`' records.
+fn facts(bytes: &[u8]) -> BTreeMap<String, String> {
+    let Ok(records) = mcap::read::LinearReader::new(bytes) else {
+        return BTreeMap::new();
+    };
+    records
+        .map_while(Result::ok)
+        .find_map(|r| match r {
+            mcap::records::Record::Metadata(m) if m.name == "rosbag2" => {
+                m.metadata.get("serialized_metadata").cloned()
+            }
+            _ => None,
+        })
+        .and_then(|y| serde_yaml_ng::from_str::<serde_yaml_ng::Value>(&y).ok())
+        .and_then(|v| {
+            let custom = v.get("rosbag2_bagfile_information")?.get("custom_data")?;
+            serde_yaml_ng::from_value::<BTreeMap<String, String>>(custom.clone()).ok()
+        })
+        .unwrap_or_default()
 }
 
 /// The QoS a channel's `offered_qos_profiles` says it was offered with.
@@ -63,6 +86,7 @@ pub fn read(path: &Path) -> anyhow::Result<Bag> {
         topics: BTreeMap::new(),
         messages: Vec::new(),
         warnings: Vec::new(),
+        facts: facts(&bytes),
     };
     let stream =
         mcap::MessageStream::new(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
@@ -99,10 +123,11 @@ pub fn read(path: &Path) -> anyhow::Result<Bag> {
             }
         }
         if !bag.topics[&c.id].1.is_empty() {
-            bag.messages.push((m.log_time, c.id, m.data.into_owned()));
+            bag.messages
+                .push((m.log_time, c.id, m.data.into_owned(), m.publish_time));
         }
     }
-    bag.messages.sort_by_key(|(t, c, _)| (*t, *c));
+    bag.messages.sort_by_key(|(t, c, ..)| (*t, *c));
     Ok(bag)
 }
 
@@ -173,7 +198,7 @@ pub fn play(
     };
     loop {
         let started = Instant::now();
-        for (t, channel, cdr) in &bag.messages {
+        for (t, channel, cdr, _) in &bag.messages {
             if stop.load(Ordering::Relaxed) {
                 return Ok(published);
             }

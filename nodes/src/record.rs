@@ -21,7 +21,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, Instant};
 
 /// What a subscription yields: the message in CDR and its source timestamp (ns).
 type Take = Box<dyn FnMut() -> Option<(Vec<u8>, Option<i64>)>>;
@@ -169,12 +169,6 @@ pub fn select(wanted: &[String]) -> anyhow::Result<Vec<(&'static str, &'static s
         .collect()
 }
 
-fn now_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(SystemTime::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
-}
-
 /// Subscriptions to the topics a bag records, on their own node: they drain into a
 /// [`Recording`] when there is one, and are dropped when not.
 pub struct Recorder {
@@ -210,7 +204,7 @@ impl Recorder {
             while let Some((cdr, sent)) = take() {
                 any = true;
                 if let Some(r) = into.as_deref_mut() {
-                    let log = now_ns();
+                    let log = ros::now_ns().max(0) as u64;
                     let publish = sent.map_or(log, |t| t.max(0) as u64);
                     r.bag.write(r.channels[i], log, publish, &cdr)?;
                     r.counts[i] += 1;

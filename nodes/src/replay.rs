@@ -7,8 +7,10 @@
 //! precondition and of failures) and the task's recorded outcome.
 
 use crate::classifier::classify;
+use crate::estimator::{Estimator, Input, in_publish_order};
 use crate::model_watch::Loaded;
 use crate::monitor::judge;
+use crate::params::{Get, Values};
 use crate::play::{Bag, decode};
 use reskill_msgs::reskill_msgs::{Belief, SkillEvent, SymbolicState, WorldState};
 use serde::Serialize;
@@ -67,7 +69,16 @@ pub struct EpisodeReport {
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Report {
     pub episodes: Vec<EpisodeReport>,
+    /// Whether the beliefs were estimated afresh from the recorded observations and robot
+    /// states (else the recorded beliefs were judged).
+    pub estimated: bool,
     pub beliefs: u64,
+    /// Estimated beliefs from a task's start on with a recorded belief of the same stamp, and
+    /// how many were identical to it (state, variance, observations and actions); the largest
+    /// state difference.
+    pub beliefs_compared: u64,
+    pub beliefs_identical: u64,
+    pub belief_max_difference: f64,
     /// Recorded symbolic states compared (same stamp and model), and how many were identical.
     pub symbolic_compared: u64,
     pub symbolic_identical: u64,
@@ -75,7 +86,7 @@ pub struct Report {
     /// the failure flag. Empty without ground truth in the bag.
     pub preconditions: BTreeMap<String, Confusion>,
     pub failure: Confusion,
-    /// Beliefs that could not be judged, with why (the first few).
+    /// Inputs that could not be used, with why (the first few).
     pub refused: Vec<String>,
     /// Seconds of bag replayed, and of wall time.
     pub bag_s: f64,
@@ -84,10 +95,12 @@ pub struct Report {
 
 /// A recorded message of a type replay reads.
 enum Recorded {
+    /// An input of the estimator (skill events drive the episodes too).
+    Input(Input),
+    Truth(Box<WorldState>),
     Belief(Box<Belief>),
     Symbolic(Box<SymbolicState>),
-    Event(SkillEvent),
-    Truth(Box<WorldState>),
+    End,
 }
 
 /// A failure in the belief a skill was chosen on (or the task ended on), with its mode and the
@@ -112,8 +125,103 @@ fn decided(
     }
 }
 
-/// Replays `bag` through `model`.
-pub fn replay(bag: &Bag, model: &Loaded) -> anyhow::Result<Report> {
+/// The topics the estimator reads, by its parameters.
+struct Topics {
+    joint_states: String,
+    current_pose: String,
+    gripper: String,
+    handle_pose: String,
+    door_state: String,
+    skill_events: String,
+}
+
+impl Topics {
+    /// The estimator's, or none but the skill events when the recorded beliefs are judged.
+    fn of(estimator: Option<&Values>) -> Self {
+        let t = |name: &str, default: &str| estimator.map_or(default.into(), |v| v.string(name));
+        Topics {
+            joint_states: t("joint_states_topic", ""),
+            current_pose: t("current_pose_topic", ""),
+            gripper: t("gripper_joint_states_topic", ""),
+            handle_pose: t("handle_pose_topic", ""),
+            door_state: t("door_state_topic", ""),
+            skill_events: t("skill_events_topic", "/reskill/skill_events"),
+        }
+    }
+}
+
+/// The recorded messages replay reads, in the order they were published (the estimator's,
+/// [`in_publish_order`]). The ground truth on the estimator's door state topic is both.
+fn recorded(bag: &Bag, topics: &Topics) -> anyhow::Result<Vec<(i64, Recorded)>> {
+    let mut inputs = Vec::new();
+    let mut rest = Vec::new();
+    for (_, channel, cdr, published) in &bag.messages {
+        let (topic, ty, _) = &bag.topics[channel];
+        let t = topic.as_str();
+        let published = *published as i64;
+        let fail = |e: String| anyhow::anyhow!("{topic}: {e}");
+        match ty.as_str() {
+            "reskill_msgs/msg/Belief" => {
+                rest.push((published, Recorded::Belief(decode(cdr).map_err(fail)?)))
+            }
+            "reskill_msgs/msg/SymbolicState" => {
+                rest.push((published, Recorded::Symbolic(decode(cdr).map_err(fail)?)))
+            }
+            "reskill_msgs/msg/WorldState" => {
+                let w: Box<WorldState> = decode(cdr).map_err(fail)?;
+                if t == topics.door_state {
+                    inputs.push((published, Input::Door(w.clone())));
+                }
+                rest.push((published, Recorded::Truth(w)));
+            }
+            "reskill_msgs/msg/SkillEvent" if t == topics.skill_events => {
+                inputs.push((published, Input::Event(decode(cdr).map_err(fail)?)))
+            }
+            "sensor_msgs/msg/JointState" if t == topics.joint_states => {
+                inputs.push((published, Input::Joints(decode(cdr).map_err(fail)?)))
+            }
+            "sensor_msgs/msg/JointState" if t == topics.gripper => {
+                inputs.push((published, Input::Gripper(decode(cdr).map_err(fail)?)))
+            }
+            "geometry_msgs/msg/PoseStamped" if t == topics.current_pose => {
+                inputs.push((published, Input::Pose(decode(cdr).map_err(fail)?)))
+            }
+            "geometry_msgs/msg/PoseWithCovarianceStamped" if t == topics.handle_pose => {
+                inputs.push((published, Input::Handle(decode(cdr).map_err(fail)?)))
+            }
+            _ => {}
+        }
+    }
+    in_publish_order(&mut inputs);
+    let mut all: Vec<(i64, Recorded)> = inputs
+        .into_iter()
+        .map(|(t, i)| (t, Recorded::Input(i)))
+        .chain(rest)
+        .collect();
+    // Stable: the inputs keep the estimator's order among themselves.
+    all.sort_by_key(|(t, _)| *t);
+    Ok(all)
+}
+
+/// The topics of the estimator's inputs that `bag` lacks.
+pub fn missing_inputs(bag: &Bag, estimator: &Values) -> Vec<String> {
+    let has = |t: &str| bag.topics.values().any(|(topic, ..)| topic == t);
+    [
+        "joint_states_topic",
+        "current_pose_topic",
+        "gripper_joint_states_topic",
+        "handle_pose_topic",
+    ]
+    .iter()
+    .map(|p| estimator.string(p))
+    .filter(|t| !has(t))
+    .collect()
+}
+
+/// Replays `bag` through `model`: with `estimator`'s parameters, its beliefs are estimated
+/// afresh from the recorded observations and robot states; without, the recorded beliefs are
+/// judged.
+pub fn replay(bag: &Bag, model: &Loaded, estimator: Option<&Values>) -> anyhow::Result<Report> {
     let started = std::time::Instant::now();
     let state = &model.model.state;
     let values = state.graph.value_iteration()?;
@@ -123,49 +231,35 @@ pub fn replay(bag: &Bag, model: &Loaded) -> anyhow::Result<Report> {
         .iter()
         .map(|p| p.name.clone())
         .collect();
-    let mut recorded = Vec::new();
-    for (t, channel, cdr) in &bag.messages {
-        let (topic, ty, _) = &bag.topics[channel];
-        let m = match ty.as_str() {
-            "reskill_msgs/msg/Belief" => {
-                decode::<Belief>(cdr).map(|m| Recorded::Belief(Box::new(m)))
-            }
-            "reskill_msgs/msg/SymbolicState" => {
-                decode::<SymbolicState>(cdr).map(|m| Recorded::Symbolic(Box::new(m)))
-            }
-            "reskill_msgs/msg/SkillEvent" => decode::<SkillEvent>(cdr).map(Recorded::Event),
-            "reskill_msgs/msg/WorldState" => {
-                decode::<WorldState>(cdr).map(|m| Recorded::Truth(Box::new(m)))
-            }
-            _ => continue,
-        }
-        .map_err(|e| anyhow::anyhow!("{topic}: {e}"))?;
-        recorded.push((*t, m));
+    let recorded = recorded(bag, &Topics::of(estimator))?;
+    if estimator.is_none() {
+        anyhow::ensure!(
+            recorded
+                .iter()
+                .any(|(_, m)| matches!(m, Recorded::Belief(_))),
+            "the bag has no /reskill/belief (reskill_msgs/msg/Belief) and replay is to judge the recorded beliefs; record them with `reskill record`"
+        );
     }
-    anyhow::ensure!(
-        recorded
-            .iter()
-            .any(|(_, m)| matches!(m, Recorded::Belief(_))),
-        "the bag has no /reskill/belief (reskill_msgs/msg/Belief): replay judges beliefs; record them with `reskill record`"
-    );
-    let symbolic: BTreeMap<i64, &SymbolicState> = recorded
-        .iter()
-        .filter_map(|(_, m)| match m {
-            Recorded::Symbolic(s) if s.model_sha256 == model.info.sha256 => {
-                Some((s.header.stamp.to_nanos(), s.as_ref()))
+    let mut estimate = estimator.map(Estimator::new);
+    // What was recorded by stamp: beliefs, this model's symbolic states, the ground truth.
+    let mut beliefs: BTreeMap<i64, &Belief> = BTreeMap::new();
+    let mut symbolic: BTreeMap<i64, &SymbolicState> = BTreeMap::new();
+    let mut truths: BTreeMap<i64, &WorldState> = BTreeMap::new();
+    for (_, m) in &recorded {
+        match m {
+            Recorded::Belief(b) => {
+                beliefs.insert(b.header.stamp.to_nanos(), b);
             }
-            _ => None,
-        })
-        .collect();
-    // The ground truth by stamp: a belief is set against the world at its own stamp, whatever
-    // order the recorder received the two in.
-    let truths: BTreeMap<i64, &WorldState> = recorded
-        .iter()
-        .filter_map(|(_, m)| match m {
-            Recorded::Truth(w) => Some((w.header.stamp.to_nanos(), w.as_ref())),
-            _ => None,
-        })
-        .collect();
+            Recorded::Symbolic(s) if s.model_sha256 == model.info.sha256 => {
+                symbolic.insert(s.header.stamp.to_nanos(), s);
+            }
+            Recorded::Truth(w) => {
+                truths.insert(w.header.stamp.to_nanos(), w);
+            }
+            _ => {}
+        }
+    }
+    // A belief is set against the world at its own stamp.
     let truth_at = |stamp: i64| {
         truths
             .range(..=stamp)
@@ -174,77 +268,125 @@ pub fn replay(bag: &Bag, model: &Loaded) -> anyhow::Result<Report> {
             .map(|(_, w)| *w)
     };
     let mut report = Report {
+        estimated: estimate.is_some(),
         preconditions: names
             .iter()
             .map(|n| (n.clone(), Confusion::default()))
             .collect(),
         ..Default::default()
     };
+    let refuse = |report: &mut Report, why: String| {
+        if report.refused.len() < 5 {
+            report.refused.push(why);
+        }
+    };
     let mut episode = EpisodeReport::default();
+    // The estimator's state is the bag's from a task's start on (it restarts then); before, it
+    // holds what came before the bag did.
+    let mut task_started = false;
     let mut truth: Option<&WorldState> = None;
     // The latest belief judged (stamp, a failure, the state): the one the next skill is chosen on.
     let mut last: Option<(i64, bool, [f64; 18])> = None;
-    for (_, m) in &recorded {
-        match m {
-            Recorded::Truth(w) => truth = Some(w),
-            Recorded::Event(e) if e.kind == SkillEvent::KIND_TASK && e.start => {
-                if episode.beliefs > 0 || !episode.skills.is_empty() {
-                    report.episodes.push(std::mem::take(&mut episode));
-                }
-                episode.strategy = e.skill.clone();
-                last = None;
+    // The end of the bag lets out what the estimator still holds.
+    let end = (i64::MAX, Recorded::End);
+    for (published, m) in recorded.iter().chain([&end]) {
+        let made: Vec<std::borrow::Cow<Belief>> = match m {
+            Recorded::End => {
+                let made = estimate.as_mut().map(Estimator::finish).unwrap_or_default();
+                made.into_iter().map(std::borrow::Cow::Owned).collect()
             }
-            Recorded::Event(e) if e.kind == SkillEvent::KIND_TASK => {
-                decided(&mut episode, last.take(), model, &values);
-                episode.outcome = e.outcome.clone();
-                episode.truth_agrees = truth.map(|w| w.door_open == (e.outcome == "door open"));
+            Recorded::Truth(w) => {
+                truth = Some(w);
+                continue;
             }
-            Recorded::Event(e) if e.start => {
-                decided(&mut episode, last.take(), model, &values);
-                episode.skills.push(e.skill.clone());
+            Recorded::Symbolic(_) => continue,
+            Recorded::Belief(b) if estimate.is_none() => {
+                vec![std::borrow::Cow::Borrowed(b.as_ref())]
             }
-            Recorded::Event(_) => {}
-            Recorded::Symbolic(_) => {}
-            Recorded::Belief(b) => {
-                report.beliefs += 1;
-                episode.beliefs += 1;
-                let j = match judge(&state.chain, &b.state) {
-                    Ok(j) => j,
-                    Err(why) => {
-                        if report.refused.len() < 5 {
-                            report.refused.push(why);
-                        }
-                        continue;
+            Recorded::Belief(_) => continue,
+            Recorded::Input(input) => {
+                let made = match estimate.as_mut().map(|e| e.take(input, *published)) {
+                    Some(Ok(made)) => made,
+                    Some(Err((what, why))) => {
+                        refuse(&mut report, format!("{what}: {why}"));
+                        Vec::new()
                     }
+                    None => Vec::new(),
                 };
-                if let Some(s) = symbolic.get(&b.header.stamp.to_nanos()) {
-                    report.symbolic_compared += 1;
-                    let same = s.probability == j.probability
-                        && s.holds == j.holds
-                        && s.applicable_skill == j.applicable_skill.map_or(-1, |i| i as i32)
-                        && s.failure == j.failure
-                        && s.goal == j.goal;
-                    report.symbolic_identical += u64::from(same);
-                }
-                for (n, h) in names.iter().zip(&j.holds) {
-                    *episode.held.entry(n.clone()).or_default() += u64::from(*h);
-                }
-                if let Some(w) = truth_at(b.header.stamp.to_nanos())
-                    && let Ok(t) = judge(&state.chain, &w.state)
-                {
-                    for (n, (b, t)) in names.iter().zip(j.holds.iter().zip(&t.holds)) {
-                        if let Some(c) = report.preconditions.get_mut(n) {
-                            c.add(*b, *t);
+                if let Input::Event(e) = input {
+                    if e.kind == SkillEvent::KIND_TASK && e.start {
+                        task_started = true;
+                        if episode.beliefs > 0 || !episode.skills.is_empty() {
+                            report.episodes.push(std::mem::take(&mut episode));
                         }
+                        episode.strategy = e.skill.clone();
+                        last = None;
+                    } else if e.kind == SkillEvent::KIND_TASK {
+                        decided(&mut episode, last.take(), model, &values);
+                        episode.outcome = e.outcome.clone();
+                        episode.truth_agrees =
+                            truth.map(|w| w.door_open == (e.outcome == "door open"));
+                    } else if e.start {
+                        decided(&mut episode, last.take(), model, &values);
+                        episode.skills.push(e.skill.clone());
                     }
-                    report.failure.add(j.failure, t.failure);
                 }
-                last = Some((b.header.stamp.to_nanos(), j.failure, b.state));
+                made.into_iter().map(std::borrow::Cow::Owned).collect()
             }
+        };
+        for b in &made {
+            report.beliefs += 1;
+            episode.beliefs += 1;
+            let stamp = b.header.stamp.to_nanos();
+            if report.estimated && task_started {
+                compare(&mut report, b, beliefs.get(&stamp));
+            }
+            let j = match judge(&state.chain, &b.state) {
+                Ok(j) => j,
+                Err(why) => {
+                    refuse(&mut report, format!("belief: {why}"));
+                    continue;
+                }
+            };
+            if let Some(s) = symbolic
+                .get(&stamp)
+                .filter(|_| task_started || !report.estimated)
+            {
+                report.symbolic_compared += 1;
+                let same = s.probability == j.probability
+                    && s.holds == j.holds
+                    && s.applicable_skill == j.applicable_skill.map_or(-1, |i| i as i32)
+                    && s.failure == j.failure
+                    && s.goal == j.goal;
+                report.symbolic_identical += u64::from(same);
+            }
+            for (n, h) in names.iter().zip(&j.holds) {
+                *episode.held.entry(n.clone()).or_default() += u64::from(*h);
+            }
+            if let Some(w) = truth_at(stamp)
+                && let Ok(t) = judge(&state.chain, &w.state)
+            {
+                for (n, (b, t)) in names.iter().zip(j.holds.iter().zip(&t.holds)) {
+                    if let Some(c) = report.preconditions.get_mut(n) {
+                        c.add(*b, *t);
+                    }
+                }
+                report.failure.add(j.failure, t.failure);
+            }
+            last = Some((stamp, j.failure, b.state));
         }
     }
     if episode.beliefs > 0 || !episode.skills.is_empty() {
         report.episodes.push(episode);
+    }
+    if report.estimated && report.beliefs == 0 {
+        anyhow::bail!(
+            "no belief could be estimated from the bag's observations and robot states{}",
+            report
+                .refused
+                .first()
+                .map_or(String::new(), |w| format!(" ({w})"))
+        );
     }
     let (first, last) = (
         bag.messages.first().map_or(0, |m| m.0),
@@ -253,6 +395,26 @@ pub fn replay(bag: &Bag, model: &Loaded) -> anyhow::Result<Report> {
     report.bag_s = last.saturating_sub(first) as f64 * 1e-9;
     report.wall_s = started.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// An estimated belief against the recorded one of its stamp.
+fn compare(report: &mut Report, estimated: &Belief, recorded: Option<&&Belief>) {
+    let Some(r) = recorded else {
+        return;
+    };
+    report.beliefs_compared += 1;
+    let same = estimated.state == r.state
+        && estimated.variance == r.variance
+        && estimated.observations == r.observations
+        && estimated.actions == r.actions;
+    report.beliefs_identical += u64::from(same);
+    let d = estimated
+        .state
+        .iter()
+        .zip(&r.state)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    report.belief_max_difference = report.belief_max_difference.max(d);
 }
 
 /// The report as text.
@@ -299,9 +461,17 @@ pub fn text(r: &Report) -> String {
             );
         }
     }
+    s += &if r.estimated {
+        format!(
+            "{} beliefs estimated from the recorded observations and robot states; {} of {} recorded beliefs identical (largest state difference {:.3e})\n",
+            r.beliefs, r.beliefs_identical, r.beliefs_compared, r.belief_max_difference
+        )
+    } else {
+        format!("{} recorded beliefs judged\n", r.beliefs)
+    };
     s += &format!(
-        "{} beliefs; recorded symbolic states of this model: {} of {} identical on replay\n",
-        r.beliefs, r.symbolic_identical, r.symbolic_compared
+        "recorded symbolic states of this model: {} of {} identical on replay\n",
+        r.symbolic_identical, r.symbolic_compared
     );
     s += "believed against true (tp fp fn tn):\n";
     for (n, c) in &r.preconditions {

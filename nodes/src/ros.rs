@@ -108,6 +108,13 @@ pub fn name(full: &str) -> anyhow::Result<Name> {
     Name::new(ns, base).map_err(|e| anyhow::anyhow!("ROS name {full}: {e:?}"))
 }
 
+/// The wall clock (ns since the epoch), as DDS stamps a sample's source timestamp.
+pub fn now_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::SystemTime::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64)
+}
+
 /// A stamp of `nanos` nanoseconds.
 pub fn stamp(nanos: i64) -> Time {
     Time::from_nanos(nanos)

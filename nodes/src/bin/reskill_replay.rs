@@ -1,14 +1,18 @@
 //! `reskill replay`: bag replay evaluation without DDS (see `reskill_nodes::replay`).
 
 use clap::Parser;
-use reskill_nodes::{model_watch, play, replay};
+use reskill_nodes::params::{self, CommandLine};
+use reskill_nodes::{estimator, model_watch, play, replay};
+use ros2_client::ParameterValue;
 use std::path::PathBuf;
 
-/// Replay a bag's beliefs through a model's precondition monitor and failure classifier, faster
-/// than real time and without DDS: per episode the skills, where each precondition held, the
-/// failures detected with their modes and the recovery the model would choose, the recorded
-/// outcome; in all, whether the recorded symbolic states are reproduced, and believed against
-/// true (the sim's ground truth) per precondition and of failures.
+/// Replay a bag through the state estimator and a model's precondition monitor and failure
+/// classifier, faster than real time and without DDS: the beliefs are estimated afresh from the
+/// recorded observations and robot states (or, without them, the recorded beliefs are judged).
+/// Per episode: the skills, where each precondition held, the failures detected with their
+/// modes and the recovery the model would choose, the recorded outcome. In all: whether the
+/// recorded beliefs and symbolic states are reproduced, and believed against true (the sim's
+/// ground truth) per precondition and of failures.
 #[derive(Parser, Debug)]
 #[command(name = "reskill replay")]
 struct Args {
@@ -17,6 +21,14 @@ struct Args {
     /// The model file to judge with.
     #[arg(long)]
     model: PathBuf,
+    /// The estimator's parameters (its section of a ROS 2 params file), after
+    /// config/nodes.yaml; may be repeated. Without it, the estimator mode the bag was recorded
+    /// with (its metadata's reskill.estimator) when it says.
+    #[arg(long)]
+    params: Vec<PathBuf>,
+    /// Judge the recorded beliefs instead of estimating them afresh.
+    #[arg(long)]
+    recorded_beliefs: bool,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -29,8 +41,37 @@ fn run(args: Args) -> anyhow::Result<()> {
     for w in &bag.warnings {
         eprintln!("reskill replay: {}: {w}", args.bag.display());
     }
-    let report =
-        replay::replay(&bag, &model).map_err(|e| anyhow::anyhow!("{}: {e}", args.bag.display()))?;
+    let mut files = vec![reskill::config::default_dir().join("nodes.yaml")];
+    files.extend(args.params.iter().cloned());
+    let mut values = params::resolve(
+        estimator::NODE,
+        &estimator::declared(),
+        &CommandLine {
+            files,
+            overrides: Vec::new(),
+        },
+    )?;
+    if args.params.is_empty()
+        && let Some(mode) = bag.facts.get("reskill.estimator")
+    {
+        let p = estimator::mode_parameter();
+        let v = ParameterValue::String(mode.clone());
+        (p.check)(&v).map_err(|e| {
+            anyhow::anyhow!("{}: reskill.estimator {mode}: {e}", args.bag.display())
+        })?;
+        values.insert(p.name.to_string(), v);
+    }
+    let missing = replay::missing_inputs(&bag, &values);
+    let estimate = !args.recorded_beliefs && missing.is_empty();
+    if !args.recorded_beliefs && !missing.is_empty() {
+        eprintln!(
+            "reskill replay: {}: no {}: judging the recorded beliefs",
+            args.bag.display(),
+            missing.join(", ")
+        );
+    }
+    let report = replay::replay(&bag, &model, estimate.then_some(&values))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.bag.display()))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
