@@ -1026,19 +1026,25 @@ mod tests {
         for k in 0..ticks {
             let t = 10_000_000 * k;
             let x = 0.4 + 0.001 * k as f64;
-            let mut pose = PoseStamped::default();
-            pose.header = header(t);
+            let mut pose = PoseStamped {
+                header: header(t),
+                ..Default::default()
+            };
             pose.pose.position.x = x;
             pose.pose.orientation.w = 1.0;
-            let mut handle = PoseWithCovarianceStamped::default();
-            handle.header = header(t);
+            let mut handle = PoseWithCovarianceStamped {
+                header: header(t),
+                ..Default::default()
+            };
             handle.pose.pose.position.x = 0.6 + 0.01 * (k % 3) as f64;
             handle.pose.pose.orientation.w = 1.0;
             for i in [0, 7, 14] {
                 handle.pose.covariance[i] = SIGMA * SIGMA;
             }
-            let mut door = WorldState::default();
-            door.header = header(t);
+            let mut door = WorldState {
+                header: header(t),
+                ..Default::default()
+            };
             door.state[world::HINGE_ANGLE] = 0.01 * k as f64;
             let joints = |position: Vec<f64>| JointState {
                 header: header(t),
