@@ -11,6 +11,8 @@ reskill_state_estimator:
     measurement_sigma: 0.0         # observation noise (m); 0: each observation's covariance
     protocol_max_observations: 256 # protocol: observations averaged at most (sigma stops halving)
     rate: 0.0                      # beliefs per second of robot time; 0: one per joint state
+    reorder_window: 0.005          # how long (s) an instant's inputs are waited for once a later
+                                   # joint state came: DDS may deliver topics out of publish order
     door_prior_sigma: 1.0          # spread of the handle and hinge angles without door sensing (rad)
     # Door sensing for the handle and hinge angles. The sim's ground truth stands in for a hinge
     # encoder and a handle tracker (the in-process belief uses the true angles); a real Panda

@@ -464,6 +464,11 @@ impl Input {
         }
     }
 
+    /// Its stamp (ns).
+    pub fn stamp_ns(&self) -> i64 {
+        self.header().stamp.to_nanos()
+    }
+
     fn header(&self) -> &Header {
         match self {
             Input::Event(m) => &m.header,
@@ -557,7 +562,7 @@ impl Estimator {
         let Some(checked) = checked else {
             return Ok(made);
         };
-        let stamp = input.header().stamp.to_nanos();
+        let stamp = input.stamp_ns();
         if let Input::Pose(m) = input
             && !m.header.frame_id.is_empty()
         {
@@ -568,6 +573,7 @@ impl Estimator {
             // The clock went back (a new sim): what is held belongs to the time before.
             made.extend(self.finish());
             self.released_ns = i64::MIN;
+            self.clock_ns = None;
         }
         if !is_clock && stamp < self.released_ns {
             // Late: its instant's belief is out.
@@ -1110,6 +1116,22 @@ mod tests {
             }
             let mut e = estimator(mode);
             assert_eq!(run(&mut e, &shuffled), in_order, "{mode}");
+            // Each pose delivered after the next instant's joint state, within the window.
+            let mut slow: Vec<(i64, Input)> = published
+                .iter()
+                .map(|(t, i)| {
+                    (
+                        t + if matches!(i, Input::Pose(_)) {
+                            11_000_000
+                        } else {
+                            0
+                        },
+                        clone(i),
+                    )
+                })
+                .collect();
+            slow.sort_by_key(|(t, _)| *t);
+            assert_eq!(run(&mut estimator(mode), &slow), in_order, "{mode}");
             // Past the window, a late pose cannot be in its instant's belief.
             let mut late: Vec<(i64, Input)> =
                 published.iter().map(|(t, i)| (*t, clone(i))).collect();
@@ -1121,6 +1143,20 @@ mod tests {
             late.sort_by_key(|(t, _)| *t);
             let made = run(&mut estimator(mode), &late);
             assert_ne!(made, in_order, "{mode}");
+            // A new sim's clock starts again (at 0, after 5 s): its inputs are still ordered in
+            // their window, each belief holding the arm of its instant.
+            let mut e = estimator(mode);
+            let before: Vec<(i64, Input)> = instants(100)
+                .into_iter()
+                .map(|(t, i)| (t + 5_000_000_000, i))
+                .collect();
+            run(&mut e, &before);
+            let again = run(&mut e, &slow);
+            assert_eq!(again.len(), 12, "{mode}");
+            for (k, b) in again.iter().enumerate() {
+                let x = 0.4 + 0.001 * k as f64;
+                assert_eq!((b.state[0], b.state[world::TCP]), (x, x), "{mode} {k}");
+            }
         }
     }
 

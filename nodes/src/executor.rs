@@ -320,8 +320,8 @@ fn facts(
         ("reskill.outcome", outcome.to_string()),
         ("reskill.success", result.success.to_string()),
         ("reskill.message", result.message.clone()),
-        ("reskill.skills", result.skills.join(",")),
-        ("reskill.recoveries", result.recoveries.join(",")),
+        ("reskill.skills", json(&result.skills)),
+        ("reskill.recoveries", json(&result.recoveries)),
         ("reskill.cost_m", format!("{:.4}", result.cost_m)),
         ("reskill.model_sha256", result.model_sha256.clone()),
         ("reskill.estimator", estimator.to_string()),
@@ -335,6 +335,11 @@ fn facts(
         ]);
     }
     facts.into_iter().map(|(k, v)| (k.to_string(), v)).collect()
+}
+
+/// A list as a JSON array: skill names have commas in them.
+fn json(list: &[String]) -> String {
+    serde_json::to_string(list).unwrap_or_default()
 }
 
 /// Why an episode ended early.

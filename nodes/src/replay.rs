@@ -88,8 +88,11 @@ pub struct Report {
     pub failure: Confusion,
     /// Inputs that could not be used, with why (the first few).
     pub refused: Vec<String>,
-    /// Seconds of bag replayed, and of wall time.
-    pub bag_s: f64,
+    /// Seconds of robot time the bag spans (its messages' stamps from the first task's start),
+    /// of its recording (log time; the sim in lockstep runs faster than real time) and of the
+    /// replay.
+    pub robot_s: f64,
+    pub recorded_s: f64,
     pub wall_s: f64,
 }
 
@@ -281,9 +284,9 @@ pub fn replay(bag: &Bag, model: &Loaded, estimator: Option<&Values>) -> anyhow::
         }
     };
     let mut episode = EpisodeReport::default();
-    // The estimator's state is the bag's from a task's start on (it restarts then); before, it
-    // holds what came before the bag did.
-    let mut task_started = false;
+    // The estimator's state is the bag's from the first task's start on (it restarts then);
+    // before, it holds what came before the bag did.
+    let mut task_start_ns: Option<i64> = None;
     let mut truth: Option<&WorldState> = None;
     // The latest belief judged (stamp, a failure, the state): the one the next skill is chosen on.
     let mut last: Option<(i64, bool, [f64; 18])> = None;
@@ -315,7 +318,7 @@ pub fn replay(bag: &Bag, model: &Loaded, estimator: Option<&Values>) -> anyhow::
                 };
                 if let Input::Event(e) = input {
                     if e.kind == SkillEvent::KIND_TASK && e.start {
-                        task_started = true;
+                        task_start_ns.get_or_insert(e.header.stamp.to_nanos());
                         if episode.beliefs > 0 || !episode.skills.is_empty() {
                             report.episodes.push(std::mem::take(&mut episode));
                         }
@@ -338,7 +341,8 @@ pub fn replay(bag: &Bag, model: &Loaded, estimator: Option<&Values>) -> anyhow::
             report.beliefs += 1;
             episode.beliefs += 1;
             let stamp = b.header.stamp.to_nanos();
-            if report.estimated && task_started {
+            let from_start = task_start_ns.is_some_and(|t| stamp >= t);
+            if report.estimated && from_start {
                 compare(&mut report, b, beliefs.get(&stamp));
             }
             let j = match judge(&state.chain, &b.state) {
@@ -350,7 +354,7 @@ pub fn replay(bag: &Bag, model: &Loaded, estimator: Option<&Values>) -> anyhow::
             };
             if let Some(s) = symbolic
                 .get(&stamp)
-                .filter(|_| task_started || !report.estimated)
+                .filter(|_| from_start || !report.estimated)
             {
                 report.symbolic_compared += 1;
                 let same = s.probability == j.probability
@@ -392,7 +396,17 @@ pub fn replay(bag: &Bag, model: &Loaded, estimator: Option<&Values>) -> anyhow::
         bag.messages.first().map_or(0, |m| m.0),
         bag.messages.last().map_or(0, |m| m.0),
     );
-    report.bag_s = last.saturating_sub(first) as f64 * 1e-9;
+    report.recorded_s = last.saturating_sub(first) as f64 * 1e-9;
+    let stamps = recorded.iter().filter_map(|(_, m)| match m {
+        Recorded::Input(i) => Some(i.stamp_ns()),
+        Recorded::Truth(w) => Some(w.header.stamp.to_nanos()),
+        Recorded::Belief(b) => Some(b.header.stamp.to_nanos()),
+        _ => None,
+    });
+    let (lo, hi) = stamps.fold((i64::MAX, i64::MIN), |(lo, hi), t| (lo.min(t), hi.max(t)));
+    // A reset moves the sim's clock: the span counts from the first task's start.
+    let lo = task_start_ns.unwrap_or(lo);
+    report.robot_s = hi.saturating_sub(lo).max(0) as f64 * 1e-9;
     report.wall_s = started.elapsed().as_secs_f64();
     Ok(report)
 }
@@ -486,10 +500,11 @@ pub fn text(r: &Report) -> String {
         "failure", c.true_positive, c.false_positive, c.false_negative, c.true_negative
     );
     s += &format!(
-        "replayed {:.1} s of bag in {:.3} s ({:.0}x real time)\n",
-        r.bag_s,
+        "replayed {:.1} s of robot time ({:.1} s recorded) in {:.3} s: {:.0}x real time\n",
+        r.robot_s,
+        r.recorded_s,
         r.wall_s,
-        r.bag_s / r.wall_s.max(1e-9)
+        r.robot_s / r.wall_s.max(1e-9)
     );
     s
 }

@@ -4,8 +4,9 @@ the reason), with an exact estimate (feedback names the three nominal skills, sk
 frame each), cancelled (the arm holds where it was), with bad goals, after a client vanished
 and after the sim was killed mid-goal (launch restarts it); a tiny model trained through
 /reskill/train_recoveries that the executor then runs with, without a restart; a corrupt model
-refused while the executor keeps its own; the trainer killed mid-training, restarted by launch,
-and a resume goal ending with the model of an uninterrupted run."""
+refused while the executor keeps its own; an episode recorded by `reskill record` and one by the
+goal's own bag, both replayed through the model; the trainer killed mid-training, restarted by
+launch, and a resume goal ending with the model of an uninterrupted run."""
 
 import json
 import math
@@ -325,7 +326,10 @@ def test_a_recorded_episode_replays_through_its_model_to_the_same_judgements(
                           str(work / "model.json"), "--json"], capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 0, out.stderr
+    # Without the observations and robot states, replay judges the recorded beliefs.
+    assert "judging the recorded beliefs" in out.stderr
     report = json.loads(out.stdout)
+    assert report["estimated"] is False
     episodes = [e for e in report["episodes"] if e["strategy"] == "learned"]
     assert len(episodes) == 1, report["episodes"]
     e = episodes[0]
@@ -380,7 +384,7 @@ def test_a_goal_with_a_bag_records_its_episode_with_the_facts(rcl, executor, wor
     assert (facts["reskill.strategy"], facts["reskill.seed"], facts["reskill.episode"]) == \
         ("learned", "7", "4")
     assert facts["reskill.outcome"] == ("door open" if r.result.success else "door shut")
-    assert facts["reskill.skills"].split(",") == list(r.result.skills)
+    assert json.loads(facts["reskill.skills"]) == list(r.result.skills)
     assert facts["reskill.model_sha256"] == r.result.model_sha256 != ""
     out = subprocess.run([str(BIN / "reskill"), "replay", str(bag), "--model",
                           str(work / "model.json"), "--json"], capture_output=True, text=True,
@@ -389,6 +393,11 @@ def test_a_goal_with_a_bag_records_its_episode_with_the_facts(rcl, executor, wor
     report = json.loads(out.stdout)
     replayed = [e for e in report["episodes"] if e["strategy"] == "learned"]
     assert [e["skills"] for e in replayed] == [list(r.result.skills)]
+    # The beliefs estimated afresh from the bag's observations and robot states are the
+    # estimator's, bit for bit, and so are their judgements.
+    assert report["estimated"] is True and facts["reskill.estimator"] == "protocol"
+    assert report["beliefs_compared"] > 100
+    assert report["beliefs_identical"] == report["beliefs_compared"], report["belief_max_difference"]
     assert report["symbolic_compared"] > 100
     assert report["symbolic_identical"] == report["symbolic_compared"]
     # A bag is never written over: a second goal into it is refused, the first bag kept.

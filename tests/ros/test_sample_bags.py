@@ -1,13 +1,16 @@
-"""The sample bags in bags/ (recorded by scripts/record-sample-bags from the node set): every
-message decodes in the public Python MCAP readers (mcap, mcap-ros2-support) and rclpy's
-deserializer agrees with them; `reskill replay` with the model that recorded them reproduces
-every recorded symbolic state and finds the recorded episode: its skills, its recoveries and its
+"""The sample bags in bags/ (recorded by the skill executor from the node set, through
+scripts/record-sample-bags): every message decodes in the public Python MCAP readers (mcap,
+mcap-ros2-support) and rclpy's deserializer agrees with them; each bag's metadata says which
+episode it holds; `reskill replay` with the model that recorded them estimates every recorded
+belief afresh from the recorded observations and robot states, bit for bit, reproduces every
+recorded symbolic state and finds the recorded episode: its skills, its recoveries and its
 outcome."""
 
 import json
 import subprocess
 
 import pytest
+import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message
@@ -21,7 +24,18 @@ from sensor_msgs.msg import JointState
 from conftest import BIN, ROOT
 
 BAGS = ROOT / "bags"
-FACTS = json.loads((BAGS / "episodes.json").read_text())
+NAMES = ["recovered-failure", "success", "unrecovered-failure"]
+
+
+def facts_of(name):
+    """The episode's facts in the bag's rosbag2 metadata (custom_data)."""
+    with open(BAGS / f"{name}.mcap", "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    info = yaml.safe_load(meta["rosbag2"]["serialized_metadata"])
+    return info["rosbag2_bagfile_information"]["custom_data"]
+
+
+FACTS = {name: facts_of(name) for name in NAMES}
 TYPES = {
     "sensor_msgs/msg/JointState": JointState,
     "geometry_msgs/msg/PoseStamped": PoseStamped,
@@ -37,7 +51,7 @@ TYPES = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(FACTS))
+@pytest.mark.parametrize("name", NAMES)
 def test_every_message_decodes_alike_in_mcap_and_rclpy(name):
     with open(BAGS / f"{name}.mcap", "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -54,7 +68,15 @@ def test_every_message_decodes_alike_in_mcap_and_rclpy(name):
         assert n == reader.get_summary().statistics.message_count > 500
 
 
-@pytest.mark.parametrize("name", sorted(FACTS))
+def test_each_bag_says_which_episode_it_holds():
+    assert {f["reskill.outcome"] for f in FACTS.values()} == {"door open", "door shut"}
+    assert json.loads(FACTS["recovered-failure"]["reskill.recoveries"]) == ["(0, 0)"]
+    for f in FACTS.values():
+        assert f["reskill.seed"] == "5" and f["reskill.estimator"] == "protocol"
+        assert int(f["reskill.episode"]) >= 0
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_replay_with_the_recording_model_reproduces_the_episode(name):
     facts = FACTS[name]
     out = subprocess.run([str(BIN / "reskill"), "replay", str(BAGS / f"{name}.mcap"),
@@ -62,18 +84,35 @@ def test_replay_with_the_recording_model_reproduces_the_episode(name):
                          text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
-    assert r["symbolic_compared"] > 100
+    # Estimated afresh from the observations and robot states: the recorded beliefs, bit for bit.
+    assert r["estimated"] is True
+    assert r["beliefs_compared"] > 500
+    assert r["beliefs_identical"] == r["beliefs_compared"], r["belief_max_difference"]
+    assert r["symbolic_compared"] > 500
     assert r["symbolic_identical"] == r["symbolic_compared"]
-    [e] = [e for e in r["episodes"] if e["strategy"] == facts["strategy"]]
-    assert e["skills"] == facts["skills"]
-    assert e["outcome"] == ("door open" if facts["success"] else "door shut")
+    assert r["robot_s"] > 5 and r["robot_s"] / r["wall_s"] > 20
+    [e] = [e for e in r["episodes"] if e["strategy"] == facts["reskill.strategy"]]
+    assert e["skills"] == json.loads(facts["reskill.skills"])
+    assert e["outcome"] == facts["reskill.outcome"]
     assert e["truth_agrees"] is True
     # The failure the executor recovered from is found in the belief it chose the recovery on.
-    if facts["recoveries"]:
+    if json.loads(facts["reskill.recoveries"]):
         assert any(f["recovery_target"] is not None for f in e["failures"]), e
+    # Another estimator makes other beliefs, and the recorded ones are still there to judge.
+    kalman = subprocess.run([str(BIN / "reskill"), "replay", str(BAGS / f"{name}.mcap"),
+                             "--model", str(BAGS / "model.json"), "--json", "--params",
+                             str(ROOT / "config" / "nodes.yaml")], capture_output=True,
+                            text=True, timeout=120)
+    k = json.loads(kalman.stdout)
+    assert k["estimated"] and k["beliefs_identical"] < k["beliefs_compared"]
+    recorded = subprocess.run([str(BIN / "reskill"), "replay", str(BAGS / f"{name}.mcap"),
+                               "--model", str(BAGS / "model.json"), "--json",
+                               "--recorded-beliefs"], capture_output=True, text=True, timeout=120)
+    j = json.loads(recorded.stdout)
+    assert not j["estimated"] and j["symbolic_identical"] == j["symbolic_compared"] > 500
 
 
-def test_the_model_is_the_one_the_tiny_profile_trains():
+def test_the_model_is_the_one_that_recorded_them():
     import hashlib
     sha = hashlib.sha256((BAGS / "model.json").read_bytes()).hexdigest()
-    assert all(f["model_sha256"] == sha for f in FACTS.values())
+    assert all(f["reskill.model_sha256"] == sha for f in FACTS.values())
