@@ -13,6 +13,7 @@ use crate::sim::SimError;
 use crate::stats::{PairedDifference, mean_sd};
 use crate::task::Task;
 use crate::train::TrainingState;
+use crate::watch::{Watch, Watched};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -68,8 +69,45 @@ pub fn run_episode(
     seed: u64,
     index: u64,
 ) -> Result<Outcome, EvalError> {
+    let e = Episode {
+        strategy,
+        sigma,
+        max_skills,
+        seed,
+        index,
+    };
+    run_watched_episode(task, model, values, &e, &mut ())
+}
+
+/// One evaluation episode: the strategy, the perception's sigma, the skill limit, the seed and
+/// the episode's index.
+#[derive(Clone, Copy, Debug)]
+pub struct Episode {
+    pub strategy: Strategy,
+    pub sigma: f64,
+    pub max_skills: usize,
+    pub seed: u64,
+    pub index: u64,
+}
+
+/// [`run_episode`], shown to `watch` as it runs.
+pub fn run_watched_episode(
+    task: &Task,
+    model: &TrainingState,
+    values: &Values,
+    e: &Episode,
+    watch: &mut dyn Watch,
+) -> Result<Outcome, EvalError> {
+    let Episode {
+        strategy,
+        sigma,
+        max_skills,
+        seed,
+        index,
+    } = *e;
     let mut rng = episode_rng(episode_seed(seed), index);
     let mut sim = task.new_sim(&mut rng)?;
+    watch.started(&sim, strategy);
     let mut est = SimulatedEstimator::new(sigma);
     let chain = &model.chain;
     let k = task.skills.nominal.len();
@@ -96,16 +134,24 @@ pub fn run_episode(
                 kind: kind.unwrap_or(FailureKind::Other),
             });
         }
+        watch.belief(&sim, &belief, skills as u32, est.sigma());
         let choice = policy.next(&belief.state, applicable, || {
             model.failure_modes.classify(&belief.state)
         })?;
         if let Choice::Stop(_) = choice {
             break;
         }
-        let Ok(()) = policy.run(&choice, task, &mut sim, &belief, &mut rng);
+        watch.skill(&sim, &choice, true);
+        let mut robot = Watched {
+            sim: &mut sim,
+            watch: &mut *watch,
+        };
+        let Ok(()) = policy.run(&choice, task, &mut robot, &belief, &mut rng);
+        watch.skill(&sim, &choice, false);
         skills += 1;
         est.after_action();
     }
+    watch.ended(&sim, strategy, task.door_open(&sim));
     Ok(Outcome {
         success: task.door_open(&sim),
         cost_m: sim.path_length(),
@@ -171,13 +217,39 @@ pub fn run_strategy(
     episodes: usize,
     on_episode: &(dyn Fn() + Sync),
 ) -> Result<Vec<Outcome>, EvalError> {
-    let sigma = model.config.sigma;
-    let max_skills = model.config.evaluation.max_skills;
+    let unwatched = |_: &Episode| -> Box<dyn Watch> { Box::new(()) };
+    run_watched_strategy(
+        task, model, values, strategy, seeds, episodes, on_episode, &unwatched,
+    )
+}
+
+/// Makes the watcher of an episode.
+pub type WatchFor<'a> = dyn Fn(&Episode) -> Box<dyn Watch + 'a> + Sync + 'a;
+
+/// [`run_strategy`], each episode shown to the watcher `watch_for` makes for it.
+#[allow(clippy::too_many_arguments)]
+pub fn run_watched_strategy(
+    task: &Task,
+    model: &TrainingState,
+    values: &Values,
+    strategy: Strategy,
+    seeds: usize,
+    episodes: usize,
+    on_episode: &(dyn Fn() + Sync),
+    watch_for: &WatchFor<'_>,
+) -> Result<Vec<Outcome>, EvalError> {
     (0..(seeds * episodes) as u64)
         .into_par_iter()
         .map(|e| {
-            let (seed, i) = (e / episodes as u64, e % episodes as u64);
-            let o = run_episode(task, model, values, strategy, sigma, max_skills, seed, i);
+            let episode = Episode {
+                strategy,
+                sigma: model.config.sigma,
+                max_skills: model.config.evaluation.max_skills,
+                seed: e / episodes as u64,
+                index: e % episodes as u64,
+            };
+            let mut watch = watch_for(&episode);
+            let o = run_watched_episode(task, model, values, &episode, watch.as_mut());
             on_episode();
             o
         })
@@ -205,10 +277,28 @@ pub fn evaluate(
     episodes: usize,
     on_episode: &(dyn Fn() + Sync),
 ) -> Result<Evaluation, EvalError> {
+    let unwatched = |_: &Episode| -> Box<dyn Watch> { Box::new(()) };
+    evaluate_watched(
+        task, model, strategies, seeds, episodes, on_episode, &unwatched,
+    )
+}
+
+/// [`evaluate`], each episode shown to the watcher `watch_for` makes for it.
+pub fn evaluate_watched(
+    task: &Task,
+    model: &TrainingState,
+    strategies: &[Strategy],
+    seeds: usize,
+    episodes: usize,
+    on_episode: &(dyn Fn() + Sync),
+    watch_for: &WatchFor<'_>,
+) -> Result<Evaluation, EvalError> {
     let values = model.graph.value_iteration()?;
     let mut outcomes = BTreeMap::new();
     for &strategy in strategies {
-        let o = run_strategy(task, model, &values, strategy, seeds, episodes, on_episode)?;
+        let o = run_watched_strategy(
+            task, model, &values, strategy, seeds, episodes, on_episode, watch_for,
+        )?;
         outcomes.insert(strategy, o);
     }
     let mut eval = Evaluation {

@@ -27,4 +27,5 @@ pub mod skills;
 pub mod stats;
 pub mod task;
 pub mod train;
+pub mod watch;
 pub mod world;

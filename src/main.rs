@@ -141,6 +141,11 @@ enum Command {
         handle: Option<String>,
         #[arg(long)]
         json: bool,
+        /// Also write every episode into a rosbag2 MCAP bag in this folder
+        /// (STRATEGY-SEED-EPISODE.mcap, with the node set's topics and the episode's facts in
+        /// its metadata; it runs reskill_evaluate, built beside reskill).
+        #[arg(long, value_name = "DIR")]
+        bag: Option<PathBuf>,
         #[command(flatten)]
         task: ConfigArgs,
     },
@@ -356,6 +361,39 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             episodes,
             handle: name,
             json,
+            bag: Some(dir),
+            task: task_args,
+        } => {
+            // Bags are written with the node set's message types, on the ROS side.
+            let mut args: Vec<std::ffi::OsString> = vec!["--model".into(), model.into()];
+            let mut flag = |f: &str, v: Option<String>| {
+                if let Some(v) = v {
+                    args.extend([f.into(), v.into()]);
+                }
+            };
+            flag("--seeds", seeds.map(|n| n.to_string()));
+            flag("--episodes", episodes.map(|n| n.to_string()));
+            flag("--handle", name);
+            args.extend([
+                "--scene".into(),
+                task_args.scene.into(),
+                "--skills".into(),
+                task_args.skills.into(),
+                "--bag".into(),
+                dir.into(),
+            ]);
+            if json {
+                args.push("--json".into());
+            }
+            return ros_command("reskill_evaluate", args);
+        }
+        Command::Evaluate {
+            model,
+            seeds,
+            episodes,
+            handle: name,
+            json,
+            bag: None,
             task: task_args,
         } => {
             let model = Model::load_complete(&model).map_err(InputError::from)?;
@@ -377,13 +415,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if json {
                 println!("{}", serde_json::to_string(&result)?);
             } else {
-                println!(
-                    "evaluation on {}: {} seeds x {} episodes",
-                    result.handle, seeds, episodes
-                );
-                print!("{}", reskill::report::results_table(&result));
-                print!("\n{}", reskill::report::paired_table(&result));
-                print!("\n{}", reskill::report::recovery_tables(&result));
+                print!("{}", reskill::report::evaluation_text(&result));
             }
         }
         Command::Report {

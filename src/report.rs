@@ -42,6 +42,20 @@ impl Run {
     }
 }
 
+/// What `reskill evaluate` prints: the results, learned against the others paired by episode,
+/// and where each strategy recovers.
+pub fn evaluation_text(e: &Evaluation) -> String {
+    format!(
+        "evaluation on {}: {} seeds x {} episodes\n{}\n{}\n{}",
+        e.handle,
+        e.seeds,
+        e.episodes,
+        results_table(e),
+        paired_table(e),
+        recovery_tables(e)
+    )
+}
+
 /// The evaluation table (rates in %, costs in m; mean +- sd over seeds).
 pub fn results_table(eval: &Evaluation) -> String {
     let mut s = String::from("| strategy | success % | cost (m) |\n|---|---|---|\n");

@@ -35,12 +35,13 @@ pub enum BagError {
     #[error("{0}: the file exists already, and a bag is never written over")]
     Exists(PathBuf),
     #[error(
-        "no definition of {0} (looked in AMENT_PREFIX_PATH's share/PKG/msg and msgs/ of this project)"
+        "no definition of {0} (looked in AMENT_PREFIX_PATH's share/PKG/msg and in msgs/jazzy and msgs/ of this project)"
     )]
     NoDefinition(String),
 }
 
-/// Where message definitions are found: each prefix of `AMENT_PREFIX_PATH`, then this project's
+/// Where message definitions are found: each prefix of `AMENT_PREFIX_PATH`, then the standard
+/// ones this project keeps (`msgs/jazzy`, for bags written without a ROS environment) and its
 /// interface packages.
 fn definition_dirs() -> Vec<PathBuf> {
     let mut dirs: Vec<PathBuf> = std::env::var("AMENT_PREFIX_PATH")
@@ -49,7 +50,8 @@ fn definition_dirs() -> Vec<PathBuf> {
         .filter(|p| !p.is_empty())
         .map(|p| PathBuf::from(p).join("share"))
         .collect();
-    dirs.push(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../msgs"));
+    let msgs = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../msgs");
+    dirs.extend([msgs.join("jazzy"), msgs]);
     dirs
 }
 
@@ -143,6 +145,19 @@ struct Topic {
     qos: Qos,
     channel: u16,
     count: u64,
+}
+
+/// `m` in CDR as a bag holds it: the encapsulation header (the representation, then the
+/// options, 0), then the message.
+pub fn cdr<M: serde::Serialize>(m: &M) -> Result<Vec<u8>, String> {
+    use ros2_client::dds::rustdds::CDRSerializerAdapter;
+    use ros2_client::dds::rustdds::no_key::SerializerAdapter;
+    let mut bytes = CDRSerializerAdapter::<M>::output_encoding()
+        .to_bytes()
+        .to_vec();
+    bytes.extend([0, 0]);
+    bytes.extend(CDRSerializerAdapter::<M>::to_bytes(m).map_err(|e| e.to_string())?);
+    Ok(bytes)
 }
 
 /// A rosbag2 MCAP bag being written.

@@ -16,6 +16,7 @@ use reskill_msgs::builtin_interfaces::Time;
 use reskill_msgs::reskill_msgs::{
     ClassifyFailure, ClassifyFailureRequest, ClassifyFailureResponse, FailureMode, SymbolicState,
 };
+use reskill_msgs::std_msgs::Header;
 use reskill_msgs::{RosService, RosType};
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Node, Publisher, Server, ServiceMapping, Subscription};
@@ -37,6 +38,22 @@ pub struct Classified {
 /// The failure mode of `s` (the most probable component, as `FailureModes::classify`) and the
 /// posterior over all modes; refuses a state that is not finite, or one so far from every mode
 /// that the posterior cannot be computed.
+/// The mode `c` of the failure `state` (stamped `header`) by the model `sha256`, as published.
+pub fn failure_mode(
+    c: Classified,
+    header: Header,
+    state: [f64; world::DIM],
+    sha256: &str,
+) -> FailureMode {
+    FailureMode {
+        header,
+        mode: c.mode as i32,
+        posterior: c.posterior,
+        state,
+        model_sha256: sha256.to_string(),
+    }
+}
+
 pub fn classify(
     modes: &FailureModes,
     chain: &Chain,
@@ -201,13 +218,8 @@ impl ClassifierNode {
         let s = &model.model.state;
         match classify(&s.failure_modes, &s.chain, &judged.state) {
             Ok(c) => {
-                let _ = self.modes.publish(FailureMode {
-                    header: judged.header,
-                    mode: c.mode as i32,
-                    posterior: c.posterior,
-                    state: judged.state,
-                    model_sha256: model.info.sha256.clone(),
-                });
+                let msg = failure_mode(c, judged.header, judged.state, &model.info.sha256);
+                let _ = self.modes.publish(msg);
                 self.said_refused = false;
             }
             Err(why) => {

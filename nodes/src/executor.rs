@@ -337,6 +337,21 @@ fn facts(
     facts.into_iter().map(|(k, v)| (k.to_string(), v)).collect()
 }
 
+/// A skill's event fields: its kind, the failure mode it recovers from and the precondition it
+/// aims at (-1: none).
+pub fn event_of(choice: &Choice) -> (&'static str, i32, i32) {
+    match choice {
+        Choice::Recovery { mode, target, .. } => {
+            (SkillEvent::KIND_RECOVERY, *mode as i32, *target as i32)
+        }
+        Choice::RecoverToPrev(j) => (SkillEvent::KIND_RECOVERY, -1, *j as i32),
+        Choice::RecoverToStart => (SkillEvent::KIND_RECOVERY, -1, 0),
+        Choice::Nominal(_) | Choice::Retry(_) | Choice::Stop(_) => {
+            (SkillEvent::KIND_NOMINAL, -1, -1)
+        }
+    }
+}
+
 /// A list as a JSON array: skill names have commas in them.
 fn json(list: &[String]) -> String {
     serde_json::to_string(list).unwrap_or_default()
@@ -582,13 +597,11 @@ impl Arm {
             })));
             let (kind, mode_id, target) = match &choice {
                 Choice::Stop(why) => break why.clone(),
-                Choice::Nominal(_) | Choice::Retry(_) => (SkillEvent::KIND_NOMINAL, -1, -1),
                 Choice::Recovery { mode, target, .. } => {
                     result.recoveries.push(format!("({mode}, {target})"));
-                    (SkillEvent::KIND_RECOVERY, *mode as i32, *target as i32)
+                    event_of(&choice)
                 }
-                Choice::RecoverToPrev(j) => (SkillEvent::KIND_RECOVERY, -1, *j as i32),
-                Choice::RecoverToStart => (SkillEvent::KIND_RECOVERY, -1, 0),
+                _ => event_of(&choice),
             };
             self.event(kind, &name, true, mode_id, target, "");
             result.skills.push(name.clone());

@@ -8,6 +8,7 @@ pub mod classifier;
 pub mod episode_bag;
 pub mod episodes;
 pub mod estimator;
+pub mod evaluation_bag;
 pub mod executor;
 pub mod franka;
 pub mod gripper;

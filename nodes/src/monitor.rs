@@ -12,6 +12,7 @@ use reskill::world::{self, WorldState};
 use reskill_msgs::RosType;
 use reskill_msgs::builtin_interfaces::Time;
 use reskill_msgs::reskill_msgs::{Belief, SymbolicState};
+use reskill_msgs::std_msgs::Header;
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Node, Publisher, Subscription};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -33,6 +34,26 @@ pub struct Judgement {
 }
 
 /// Judges `s` with `chain`; a state with a value that is not finite is refused.
+/// The judgement `j` of `state` (stamped `header`) by the model `sha256`, as published.
+pub fn symbolic_state(
+    j: Judgement,
+    header: Header,
+    state: [f64; world::DIM],
+    sha256: &str,
+) -> SymbolicState {
+    SymbolicState {
+        header,
+        names: j.names,
+        probability: j.probability,
+        holds: j.holds,
+        applicable_skill: j.applicable_skill.map_or(-1, |i| i as i32),
+        goal: j.goal,
+        failure: j.failure,
+        state,
+        model_sha256: sha256.to_string(),
+    }
+}
+
 pub fn judge(chain: &Chain, s: &[f64; world::DIM]) -> Result<Judgement, String> {
     finite_state(s)?;
     let s = WorldState(*s);
@@ -167,17 +188,7 @@ impl MonitorNode {
         };
         match judge(&model.model.state.chain, &belief.state) {
             Ok(j) => {
-                let msg = SymbolicState {
-                    header: belief.header,
-                    names: j.names,
-                    probability: j.probability,
-                    holds: j.holds,
-                    applicable_skill: j.applicable_skill.map_or(-1, |i| i as i32),
-                    goal: j.goal,
-                    failure: j.failure,
-                    state: belief.state,
-                    model_sha256: model.info.sha256.clone(),
-                };
+                let msg = symbolic_state(j, belief.header, belief.state, &model.info.sha256);
                 let _ = self.symbolic.publish(msg);
                 self.said_refused = false;
             }

@@ -4,7 +4,7 @@
 //! its writer's source timestamp. The bag is flushed (its chunk closed) every second, so a
 //! recorder that dies leaves a bag whose completed chunks read.
 
-use crate::bag::{BagError, BagWriter, Qos};
+use crate::bag::{BagError, BagWriter, Qos, cdr};
 use crate::model_watch::subscribe;
 use crate::ros;
 use reskill_msgs::RosType;
@@ -15,8 +15,6 @@ use reskill_msgs::reskill_msgs::{
 use reskill_msgs::rosgraph_msgs::Clock;
 use reskill_msgs::sensor_msgs::JointState;
 use ros2_client::Node;
-use ros2_client::dds::rustdds::CDRSerializerAdapter;
-use ros2_client::dds::rustdds::no_key::SerializerAdapter;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use std::path::Path;
@@ -127,16 +125,10 @@ impl ForType for Tap<'_> {
 
     fn run<M: Serialize + DeserializeOwned + RosType + 'static>(self) -> Self::Out {
         let sub = subscribe::<M>(self.node, self.topic, M::type_name(), profile(self.qos))?;
-        // The encapsulation header: the representation, then the options (0).
-        let mut header = CDRSerializerAdapter::<M>::output_encoding()
-            .to_bytes()
-            .to_vec();
-        header.extend([0, 0]);
         Ok(Box::new(move || {
             let (m, info) = sub.take().ok()??;
-            let mut cdr = header.clone();
-            cdr.extend(CDRSerializerAdapter::<M>::to_bytes(&m).ok()?);
-            Some((cdr, info.source_timestamp().map(|t| t.to_nanos())))
+            let bytes = cdr(&m).ok()?;
+            Some((bytes, info.source_timestamp().map(|t| t.to_nanos())))
         }))
     }
 }

@@ -482,26 +482,10 @@ impl SimNode {
 
     fn publish_state(&mut self) {
         let header = self.header();
-        let q = self.sim.measured_joints();
-        let _ = self.joint_states.publish(JointState {
-            header: header.clone(),
-            name: self.joint_names.clone(),
-            position: q.to_vec(),
-            velocity: vec![],
-            effort: vec![],
-        });
-        let finger = self.sim.gripper_width() / 2.0;
-        let _ = self.gripper_states.publish(JointState {
-            header: header.clone(),
-            name: self.finger_names.clone(),
-            position: vec![finger, finger],
-            velocity: vec![],
-            effort: vec![],
-        });
-        let _ = self.current_pose.publish(PoseStamped {
-            header: header.clone(),
-            pose: to_pose(&self.sim.measured_tcp()),
-        });
+        let arm = ArmState::of(&self.sim, &self.joint_names, &self.finger_names, &header);
+        let _ = self.joint_states.publish(arm.joints);
+        let _ = self.gripper_states.publish(arm.fingers);
+        let _ = self.current_pose.publish(arm.tcp);
         let _ = self.desired_pose.publish(PoseStamped {
             header: header.clone(),
             pose: to_pose(&self.sim.tcp_target()),
@@ -513,15 +497,13 @@ impl SimNode {
     }
 
     fn truth(&self, header: Header) -> WorldState {
-        WorldState {
+        truth(
+            &self.sim,
             header,
-            names: world::NAMES.map(str::to_string),
-            state: self.sim.world_state().0,
-            seed: self.episode.seed,
-            episode: self.episode.index,
-            handle: self.episode.handle.clone(),
-            door_open: self.sim.hinge_angle() >= self.scene.door.success_angle,
-        }
+            &self.episode.handle,
+            self.episode.seed,
+            self.episode.index,
+        )
     }
 
     /// Publishes a handle observation: the grasp point with N(0, sigma^2) noise per axis, in the
@@ -768,6 +750,47 @@ pub fn unit(q: Quaternion<f64>) -> UnitQuaternion<f64> {
         UnitQuaternion::new_unchecked(q)
     } else {
         UnitQuaternion::new_normalize(q)
+    }
+}
+
+/// What the arm publishes at an instant: its joint states, its fingers' and its TCP pose.
+pub struct ArmState {
+    pub joints: JointState,
+    pub fingers: JointState,
+    pub tcp: PoseStamped,
+}
+
+impl ArmState {
+    pub fn of(sim: &Sim, joint_names: &[String], finger_names: &[String], header: &Header) -> Self {
+        let state = |name: &[String], position: Vec<f64>| JointState {
+            header: header.clone(),
+            name: name.to_vec(),
+            position,
+            velocity: vec![],
+            effort: vec![],
+        };
+        let finger = sim.gripper_width() / 2.0;
+        ArmState {
+            joints: state(joint_names, sim.measured_joints().to_vec()),
+            fingers: state(finger_names, vec![finger, finger]),
+            tcp: PoseStamped {
+                header: header.clone(),
+                pose: to_pose(&sim.measured_tcp()),
+            },
+        }
+    }
+}
+
+/// The ground truth of `sim` in the episode (`seed`, `index`) on `handle`.
+pub fn truth(sim: &Sim, header: Header, handle: &str, seed: u64, index: u64) -> WorldState {
+    WorldState {
+        header,
+        names: world::NAMES.map(str::to_string),
+        state: sim.world_state().0,
+        seed,
+        episode: index,
+        handle: handle.to_string(),
+        door_open: sim.hinge_angle() >= sim.scene().door.success_angle,
     }
 }
 

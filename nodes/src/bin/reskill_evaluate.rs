@@ -1,0 +1,128 @@
+//! `reskill evaluate --bag DIR`: the in-process evaluation, every episode also written into a
+//! bag (see `reskill_nodes::evaluation_bag`). `reskill evaluate --bag` runs it.
+
+use clap::Parser;
+use reskill::config::SceneConfig;
+use reskill::eval::{self, Episode};
+use reskill::policy::Strategy;
+use reskill::skills::SkillSet;
+use reskill::task::Task;
+use reskill::watch::Watch;
+use reskill_nodes::evaluation_bag::EvaluationBags;
+use reskill_nodes::model_watch;
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+/// Evaluate a model in-process with the paper's protocol for every strategy, as `reskill
+/// evaluate` does, and write every episode into a rosbag2 MCAP bag in --bag: the node set's
+/// topics (commands, joint states, belief, symbolic state, failure mode, skill events, ground
+/// truth), stamped in sim time, with the episode's seed, index, strategy and outcome in the
+/// bag's metadata.
+#[derive(Parser, Debug)]
+#[command(name = "reskill evaluate")]
+struct Args {
+    #[arg(long, value_name = "FILE")]
+    model: PathBuf,
+    /// Seeds (default from the model's profile).
+    #[arg(long)]
+    seeds: Option<usize>,
+    /// Episodes per seed (default from the model's profile).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Evaluate on another handle variant than the one trained on.
+    #[arg(long)]
+    handle: Option<String>,
+    #[arg(long)]
+    json: bool,
+    /// The folder for the bags (STRATEGY-SEED-EPISODE.mcap); a bag already there is an error.
+    #[arg(long, value_name = "DIR")]
+    bag: PathBuf,
+    /// Scene file.
+    #[arg(long, value_name = "FILE", default_value_os_t = SceneConfig::default_file())]
+    scene: PathBuf,
+    /// Nominal skills file.
+    #[arg(long, value_name = "FILE", default_value_os_t = SkillSet::default_file())]
+    skills: PathBuf,
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let model =
+        model_watch::load(&args.model, "", "").map_err(|e| anyhow::anyhow!("--model: {e}"))?;
+    let state = &model.model.state;
+    let seeds = args.seeds.unwrap_or(state.config.evaluation.seeds);
+    let episodes = args.episodes.unwrap_or(state.config.evaluation.episodes);
+    anyhow::ensure!(
+        seeds > 0 && episodes > 0,
+        "--seeds and --episodes must be at least 1"
+    );
+    let scene = SceneConfig::load(&args.scene)?;
+    let skills = SkillSet::load(&args.skills, &scene)?;
+    let name = args.handle.as_deref().unwrap_or(&state.config.handle);
+    let handle = scene.handle(name).cloned().ok_or_else(|| {
+        let known: Vec<&str> = scene.handles.iter().map(|h| h.name.as_str()).collect();
+        anyhow::anyhow!(
+            "--handle {name}: unknown handle (known: {})",
+            known.join(", ")
+        )
+    })?;
+    let task = Task {
+        scene,
+        skills,
+        handle,
+    };
+    std::fs::create_dir_all(&args.bag)
+        .map_err(|e| anyhow::anyhow!("--bag {}: {e}", args.bag.display()))?;
+    let bags = EvaluationBags {
+        dir: args.bag.clone(),
+        task: &task,
+        model: &model,
+        errors: Mutex::new(Vec::new()),
+    };
+    // A bag already there is said before the evaluation runs, and never written over.
+    for strategy in Strategy::ALL {
+        for e in 0..(seeds * episodes) as u64 {
+            let path = bags.path(&Episode {
+                strategy,
+                sigma: state.config.sigma,
+                max_skills: state.config.evaluation.max_skills,
+                seed: e / episodes as u64,
+                index: e % episodes as u64,
+            });
+            anyhow::ensure!(
+                !path.exists(),
+                "{}: the file exists already, and a bag is never written over",
+                path.display()
+            );
+        }
+    }
+    let watch_for = |e: &Episode| -> Box<dyn Watch + '_> { bags.watch_for(e) };
+    let result = eval::evaluate_watched(
+        &task,
+        state,
+        &Strategy::ALL,
+        seeds,
+        episodes,
+        &|| {},
+        &watch_for,
+    )?;
+    let errors = bags.errors.into_inner().unwrap_or_default();
+    if let Some(first) = errors.first() {
+        anyhow::bail!("{} bags not written: {first}", errors.len());
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&result)?);
+    } else {
+        print!("{}", reskill::report::evaluation_text(&result));
+        println!(
+            "{} episodes' bags in {}",
+            seeds * episodes * Strategy::ALL.len(),
+            args.bag.display()
+        );
+    }
+    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    reskill_nodes::ros::command("reskill evaluate", |_| run(args))
+}
