@@ -2,6 +2,7 @@
 
 pub mod allocate;
 pub mod bench;
+pub mod cli;
 pub mod cluster;
 pub mod config;
 pub mod discovery;

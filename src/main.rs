@@ -3,6 +3,7 @@
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use reskill::cli::{ConfigArgs, EvaluateArgs};
 use reskill::config::{ConfigError, SceneConfig};
 use reskill::eval;
 use reskill::model::Model;
@@ -26,16 +27,6 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Command,
-}
-
-#[derive(clap::Args)]
-struct ConfigArgs {
-    /// Scene file (physics, controller, gripper, door, placement, handles, perception).
-    #[arg(long, value_name = "FILE", default_value_os_t = SceneConfig::default_file())]
-    scene: PathBuf,
-    /// Nominal skills file.
-    #[arg(long, value_name = "FILE", default_value_os_t = SkillSet::default_file())]
-    skills: PathBuf,
 }
 
 #[derive(Subcommand)]
@@ -127,28 +118,7 @@ enum Command {
     /// paper's heuristics (retry, recover-to-prev, recover-to-start), the learned fixed-target
     /// ablations (learned-to-prev, learned-to-start), no-recovery and open-loop; learned against
     /// each other strategy paired by episode, and where each recovers.
-    Evaluate {
-        #[arg(long, value_name = "FILE")]
-        model: PathBuf,
-        /// Seeds (default from the model's profile).
-        #[arg(long)]
-        seeds: Option<usize>,
-        /// Episodes per seed (default from the model's profile).
-        #[arg(long)]
-        episodes: Option<usize>,
-        /// Evaluate on another handle variant than the one trained on.
-        #[arg(long)]
-        handle: Option<String>,
-        #[arg(long)]
-        json: bool,
-        /// Also write every episode into a rosbag2 MCAP bag in this folder
-        /// (STRATEGY-SEED-EPISODE.mcap, with the node set's topics and the episode's facts in
-        /// its metadata; it runs reskill_evaluate, built beside reskill).
-        #[arg(long, value_name = "DIR")]
-        bag: Option<PathBuf>,
-        #[command(flatten)]
-        task: ConfigArgs,
-    },
+    Evaluate(EvaluateArgs),
     /// Write the results table (Markdown) and plots (SVG): VoF against REPS queries per
     /// allocator, and the queries spent per recovery.
     Report {
@@ -355,39 +325,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             }
         }
-        Command::Evaluate {
-            model,
-            seeds,
-            episodes,
-            handle: name,
-            json,
-            bag: Some(dir),
-            task: task_args,
-        } => {
-            // Bags are written with the node set's message types, on the ROS side.
-            let mut args: Vec<std::ffi::OsString> = vec!["--model".into(), model.into()];
-            let mut flag = |f: &str, v: Option<String>| {
-                if let Some(v) = v {
-                    args.extend([f.into(), v.into()]);
-                }
-            };
-            flag("--seeds", seeds.map(|n| n.to_string()));
-            flag("--episodes", episodes.map(|n| n.to_string()));
-            flag("--handle", name);
-            args.extend([
-                "--scene".into(),
-                task_args.scene.into(),
-                "--skills".into(),
-                task_args.skills.into(),
-                "--bag".into(),
-                dir.into(),
-            ]);
-            if json {
-                args.push("--json".into());
-            }
-            return ros_command("reskill_evaluate", args);
+        // Bags are written with the node set's message types, on the ROS side: it gets the
+        // arguments as they were given.
+        Command::Evaluate(EvaluateArgs { bag: Some(_), .. }) => {
+            return ros_command("reskill_evaluate", std::env::args_os().skip(2).collect());
         }
-        Command::Evaluate {
+        Command::Evaluate(EvaluateArgs {
             model,
             seeds,
             episodes,
@@ -395,7 +338,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             json,
             bag: None,
             task: task_args,
-        } => {
+        }) => {
             let model = Model::load_complete(&model).map_err(InputError::from)?;
             let state = model.state;
             let seeds = seeds.unwrap_or(state.config.evaluation.seeds);

@@ -134,6 +134,16 @@ def test_bad_input_is_refused_naming_it(ros_domain, args, needle):
     assert p.returncode == 2 and needle in err, err
 
 
+def test_a_bag_already_there_is_not_written_over(ros_domain, tmp_path):
+    kept = tmp_path / "kept.mcap"
+    kept.write_bytes(b"what was here")
+    p = start([str(BIN / "reskill"), "record", "--out", str(kept), "--duration", "1"],
+              ros_domain, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == 2 and "exists already" in err, err
+    assert kept.read_bytes() == b"what was here"
+
+
 # Playback goes to a domain of its own, apart from the live streams (Fast DDS takes <= 232).
 PLAY_DOMAIN = 229
 

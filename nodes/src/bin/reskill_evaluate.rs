@@ -2,6 +2,7 @@
 //! bag (see `reskill_nodes::evaluation_bag`). `reskill evaluate --bag` runs it.
 
 use clap::Parser;
+use reskill::cli::EvaluateArgs;
 use reskill::config::SceneConfig;
 use reskill::eval::{self, Episode};
 use reskill::policy::Strategy;
@@ -10,7 +11,6 @@ use reskill::task::Task;
 use reskill::watch::Watch;
 use reskill_nodes::evaluation_bag::EvaluationBags;
 use reskill_nodes::model_watch;
-use std::path::PathBuf;
 use std::sync::Mutex;
 
 /// Evaluate a model in-process with the paper's protocol for every strategy, as `reskill
@@ -21,31 +21,14 @@ use std::sync::Mutex;
 #[derive(Parser, Debug)]
 #[command(name = "reskill evaluate")]
 struct Args {
-    #[arg(long, value_name = "FILE")]
-    model: PathBuf,
-    /// Seeds (default from the model's profile).
-    #[arg(long)]
-    seeds: Option<usize>,
-    /// Episodes per seed (default from the model's profile).
-    #[arg(long)]
-    episodes: Option<usize>,
-    /// Evaluate on another handle variant than the one trained on.
-    #[arg(long)]
-    handle: Option<String>,
-    #[arg(long)]
-    json: bool,
-    /// The folder for the bags (STRATEGY-SEED-EPISODE.mcap); a bag already there is an error.
-    #[arg(long, value_name = "DIR")]
-    bag: PathBuf,
-    /// Scene file.
-    #[arg(long, value_name = "FILE", default_value_os_t = SceneConfig::default_file())]
-    scene: PathBuf,
-    /// Nominal skills file.
-    #[arg(long, value_name = "FILE", default_value_os_t = SkillSet::default_file())]
-    skills: PathBuf,
+    #[command(flatten)]
+    evaluate: EvaluateArgs,
 }
 
-fn run(args: Args) -> anyhow::Result<()> {
+fn run(Args { evaluate: args }: Args) -> anyhow::Result<()> {
+    let Some(dir) = args.bag else {
+        anyhow::bail!("--bag DIR: where the bags go (without it, reskill evaluate runs alone)");
+    };
     let model =
         model_watch::load(&args.model, "", "").map_err(|e| anyhow::anyhow!("--model: {e}"))?;
     let state = &model.model.state;
@@ -55,8 +38,8 @@ fn run(args: Args) -> anyhow::Result<()> {
         seeds > 0 && episodes > 0,
         "--seeds and --episodes must be at least 1"
     );
-    let scene = SceneConfig::load(&args.scene)?;
-    let skills = SkillSet::load(&args.skills, &scene)?;
+    let scene = SceneConfig::load(&args.task.scene)?;
+    let skills = SkillSet::load(&args.task.skills, &scene)?;
     let name = args.handle.as_deref().unwrap_or(&state.config.handle);
     let handle = scene.handle(name).cloned().ok_or_else(|| {
         let known: Vec<&str> = scene.handles.iter().map(|h| h.name.as_str()).collect();
@@ -70,10 +53,9 @@ fn run(args: Args) -> anyhow::Result<()> {
         skills,
         handle,
     };
-    std::fs::create_dir_all(&args.bag)
-        .map_err(|e| anyhow::anyhow!("--bag {}: {e}", args.bag.display()))?;
+    std::fs::create_dir_all(&dir).map_err(|e| anyhow::anyhow!("--bag {}: {e}", dir.display()))?;
     let bags = EvaluationBags {
-        dir: args.bag.clone(),
+        dir: dir.clone(),
         task: &task,
         model: &model,
         errors: Mutex::new(Vec::new()),
@@ -116,7 +98,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         println!(
             "{} episodes' bags in {}",
             seeds * episodes * Strategy::ALL.len(),
-            args.bag.display()
+            dir.display()
         );
     }
     Ok(())

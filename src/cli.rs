@@ -1,0 +1,45 @@
+//! Command-line arguments `reskill` shares with the executables it runs on the ROS side.
+
+use crate::config::SceneConfig;
+use crate::skills::SkillSet;
+use std::path::PathBuf;
+
+/// Where the task's configuration comes from.
+#[derive(clap::Args, Debug)]
+pub struct ConfigArgs {
+    /// Scene file (physics, controller, gripper, door, placement, handles, perception).
+    #[arg(long, value_name = "FILE", default_value_os_t = SceneConfig::default_file())]
+    pub scene: PathBuf,
+    /// Nominal skills file.
+    #[arg(long, value_name = "FILE", default_value_os_t = SkillSet::default_file())]
+    pub skills: PathBuf,
+}
+
+/// Evaluate a model with the paper's protocol for every strategy: learned recovery, the
+/// paper's heuristics (retry, recover-to-prev, recover-to-start), the learned fixed-target
+/// ablations (learned-to-prev, learned-to-start), no-recovery and open-loop; learned against
+/// each other strategy paired by episode, and where each recovers.
+#[derive(clap::Args, Debug)]
+pub struct EvaluateArgs {
+    #[arg(long, value_name = "FILE")]
+    pub model: PathBuf,
+    /// Seeds (default from the model's profile).
+    #[arg(long)]
+    pub seeds: Option<usize>,
+    /// Episodes per seed (default from the model's profile).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Evaluate on another handle variant than the one trained on.
+    #[arg(long)]
+    pub handle: Option<String>,
+    #[arg(long)]
+    pub json: bool,
+    /// Also write every episode into a rosbag2 MCAP bag in this folder
+    /// (STRATEGY-SEED-EPISODE.mcap, with the node set's topics and the episode's facts in its
+    /// metadata; a bag already there is an error). It runs reskill_evaluate, built beside
+    /// reskill.
+    #[arg(long, value_name = "DIR")]
+    pub bag: Option<PathBuf>,
+    #[command(flatten)]
+    pub task: ConfigArgs,
+}
