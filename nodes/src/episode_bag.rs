@@ -116,7 +116,6 @@ fn serve(commands: Receiver<Command>, replies: Sender<Result<String, String>>) {
 
 fn start(recorder: &mut Option<Recorder>, path: &std::path::Path) -> Result<Recording, String> {
     let why = |e: anyhow::Error| format!("bag {}: {e:#}", path.display());
-    let bag = Recording::create(path, &record::TOPICS).map_err(why)?;
     if recorder.is_none() {
         let r = Recorder::new("reskill_skill_executor_recorder", &record::TOPICS).map_err(why)?;
         let deadline = Instant::now() + DISCOVERY;
@@ -139,7 +138,7 @@ fn start(recorder: &mut Option<Recorder>, path: &std::path::Path) -> Result<Reco
     if let Some(r) = recorder {
         let _ = r.drain(None);
     }
-    Ok(bag)
+    Recording::create(path, &record::TOPICS).map_err(why)
 }
 
 fn finish(
