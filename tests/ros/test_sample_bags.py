@@ -116,3 +116,33 @@ def test_the_model_is_the_one_that_recorded_them():
     import hashlib
     sha = hashlib.sha256((BAGS / "model.json").read_bytes()).hexdigest()
     assert all(f["reskill.model_sha256"] == sha for f in FACTS.values())
+
+
+def replay(path, *args):
+    return subprocess.run([str(BIN / "reskill"), "replay", str(path), "--model",
+                           str(BAGS / "model.json"), "--json", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_a_cut_off_or_corrupt_bag_replays_what_it_has_and_other_files_are_refused(tmp_path):
+    whole = (BAGS / "recovered-failure.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole[: len(whole) // 2])
+    # Its metadata went with its end: replay says so, and is told the estimator.
+    r = replay(cut)
+    assert r.returncode == 0 and "unreadable record" in r.stderr, r.stderr
+    assert "does not say its estimator mode" in r.stderr, r.stderr
+    r = replay(cut, "--params", str(ROOT / "config" / "evaluation.yaml"))
+    assert r.returncode == 0, r.stderr
+    part = json.loads(r.stdout)
+    assert 0 < part["beliefs"] < 2202 and part["beliefs_identical"] == part["beliefs_compared"]
+    corrupt = tmp_path / "corrupt.mcap"
+    corrupt.write_bytes(whole[:300_000] + bytes(5_000) + whole[305_000:])
+    r = replay(corrupt)
+    assert r.returncode == 0 and "unreadable record" in r.stderr, r.stderr
+    text = tmp_path / "notes.mcap"
+    text.write_text("not a bag")
+    r = replay(text)
+    assert r.returncode == 2 and "not an MCAP file" in r.stderr, r.stderr
+    r = replay(tmp_path / "missing.mcap")
+    assert r.returncode == 2 and "missing.mcap" in r.stderr, r.stderr

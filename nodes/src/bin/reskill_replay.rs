@@ -1,7 +1,7 @@
 //! `reskill replay`: bag replay evaluation without DDS (see `reskill_nodes::replay`).
 
 use clap::Parser;
-use reskill_nodes::params::{self, CommandLine};
+use reskill_nodes::params::{self, CommandLine, Get};
 use reskill_nodes::{estimator, model_watch, play, replay};
 use ros2_client::ParameterValue;
 use std::path::PathBuf;
@@ -51,8 +51,16 @@ fn run(args: Args) -> anyhow::Result<()> {
             overrides: Vec::new(),
         },
     )?;
+    let recorded_mode = bag.facts.get("reskill.estimator");
+    if args.params.is_empty() && recorded_mode.is_none() && !args.recorded_beliefs {
+        eprintln!(
+            "reskill replay: {}: the bag does not say its estimator mode (no reskill.estimator in its metadata): estimating in {} mode (config/nodes.yaml; --params to choose)",
+            args.bag.display(),
+            values.string("estimator")
+        );
+    }
     if args.params.is_empty()
-        && let Some(mode) = bag.facts.get("reskill.estimator")
+        && let Some(mode) = recorded_mode
     {
         let p = estimator::mode_parameter();
         let v = ParameterValue::String(mode.clone());
