@@ -450,9 +450,34 @@ def test_the_trainer_killed_mid_training_is_restarted_and_resume_ends_with_the_s
     (["--params", "/no/such/params.yaml"], "/no/such/params.yaml"),
     (["--evaluate"], "--evaluate needs a model"),
     (["--seeds", "many"], "--seeds"),
+    (["--bag", "/tmp"], "--evaluate"),
 ])
 def test_launch_refuses_bad_input_naming_it(ros_domain, args, needle):
     p = start([str(BIN / "reskill"), "launch", *args], ros_domain, stdout=subprocess.PIPE,
               stderr=subprocess.PIPE)
     out, err = p.communicate(timeout=30)
     assert p.returncode == 2 and needle in err, (p.returncode, err)
+
+
+# A second set, for the evaluation job, on a domain of its own.
+EVALUATION_DOMAIN = 196
+
+
+def test_an_evaluation_through_the_nodes_records_every_episode(work):
+    bags, logs = work / "evaluation-bags", work / "evaluation-logs"
+    p = start([str(BIN / "reskill"), "launch", "--model", str(work / "model.json"), "--evaluate",
+               "--seeds", "1", "--episodes", "1", "--bag", str(bags), "--logs", str(logs)],
+              EVALUATION_DOMAIN, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    out, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    compared = json.loads((logs / "evaluation.json").read_text())
+    names = sorted(b.name for b in bags.iterdir())
+    strategies = sorted(c["strategy"] for c in compared)
+    assert names == [f"{s}-0-000.mcap" for s in strategies], names
+    for c in compared:
+        with open(bags / f"{c['strategy']}-0-000.mcap", "rb") as f:
+            meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+        facts = yaml.safe_load(meta["rosbag2"]["serialized_metadata"])[
+            "rosbag2_bagfile_information"]["custom_data"]
+        assert facts["reskill.strategy"] == c["strategy"] and facts["reskill.episode"] == "0"
+        assert (facts["reskill.success"] == "true") == (c["nodes_success"] == 1.0), (facts, c)
