@@ -46,12 +46,8 @@ def work(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def launch(ros_domain, rcl, work):
+def launch(ros_domain, work):
     """`reskill launch` with no model, the sim in lockstep (config/evaluation.yaml)."""
-    # rclpy's graph misses nodes announced while its own discovery is starting up.
-    deadline = time.monotonic() + 2.0
-    while time.monotonic() < deadline:
-        rclpy.spin_once(rcl, timeout_sec=0.05)
     p = start([str(BIN / "reskill"), "launch", "--logs", str(work / "logs"), "--params",
                str(ROOT / "config" / "evaluation.yaml")], ros_domain,
               stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -62,6 +58,17 @@ def launch(ros_domain, rcl, work):
     p.send_signal(signal.SIGINT)
     rest, _ = p.communicate(timeout=20)
     assert p.returncode == 0 and "stopping the nodes" in rest, rest
+
+
+@pytest.fixture(scope="module")
+def rcl(launch):
+    """The rclpy peer, started once the set is up and matched: its discovery meets every node
+    already there (rclpy's graph misses nodes announced while its own discovery starts up)."""
+    rclpy.init()
+    node = rclpy.create_node("reskill_test_peer")
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown()
 
 
 @pytest.fixture(scope="module")
