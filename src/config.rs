@@ -73,9 +73,11 @@ impl<'a> Check<'a> {
 
 /// Reads and parses a YAML file into `T` (unknown fields are errors, so typos are caught).
 pub(crate) fn read_yaml<T: for<'de> Deserialize<'de>>(file: &Path) -> Result<T, ConfigError> {
-    let text = std::fs::read_to_string(file).map_err(|source| ConfigError::Read {
-        file: file.to_path_buf(),
-        source,
+    let text = crate::input::read_text(file, crate::input::CONFIG).map_err(|source| {
+        ConfigError::Read {
+            file: file.to_path_buf(),
+            source,
+        }
     })?;
     parse_yaml(file, &text)
 }

@@ -15,6 +15,7 @@ pub mod gmm;
 pub mod graph;
 pub mod hardware;
 pub mod heuristics;
+pub mod input;
 pub mod kinematics;
 pub mod model;
 pub mod policy;

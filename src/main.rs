@@ -374,7 +374,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             let mut md = String::from("# reskill results\n\n");
             if let Some(e) = evaluation {
-                let text = std::fs::read_to_string(&e)
+                let text = reskill::input::read_text(&e, reskill::input::EVALUATION)
                     .with_context(|| format!("reading {}", e.display()))?;
                 let eval: reskill::eval::Evaluation =
                     serde_json::from_str(&text).map_err(|err| {

@@ -72,15 +72,29 @@ pub fn save_state(state: &TrainingState, complete: bool, file: &Path) -> Result<
         file: file.to_path_buf(),
         source,
     };
-    let mut tmp = file.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
+    writable(file)?;
+    let tmp = temporary(file);
     let text = serde_json::to_vec(&model).map_err(|e| err(std::io::Error::other(e)))?;
     let mut f = std::fs::File::create(&tmp).map_err(err)?;
     f.write_all(&text).map_err(err)?;
     f.sync_all().map_err(err)?;
     drop(f);
     std::fs::rename(&tmp, file).map_err(err)
+}
+
+/// Checks that a model can be written at `file`: it and its temporary file are absent or
+/// regular files (never a device, a FIFO or a folder).
+pub fn writable(file: &Path) -> Result<(), ModelError> {
+    for f in [file.to_path_buf(), temporary(file)] {
+        crate::input::writable(&f).map_err(|source| ModelError::Write { file: f, source })?;
+    }
+    Ok(())
+}
+
+fn temporary(file: &Path) -> PathBuf {
+    let mut tmp = file.as_os_str().to_owned();
+    tmp.push(".tmp");
+    PathBuf::from(tmp)
 }
 
 impl Model {
@@ -100,27 +114,38 @@ impl Model {
 
     /// Reads a model file of a finished training run.
     pub fn load_complete(file: &Path) -> Result<Self, ModelError> {
-        let model = Self::load(file)?;
-        if !model.complete {
+        Self::load(file)?.completed(file)
+    }
+
+    /// The model itself if its training run finished.
+    pub fn completed(self, file: &Path) -> Result<Self, ModelError> {
+        if !self.complete {
             return Err(ModelError::Inconsistent {
                 file: file.to_path_buf(),
                 message: "a checkpoint of an unfinished training run (finish it with `reskill train --resume`)".into(),
             });
         }
-        Ok(model)
+        Ok(self)
     }
 
-    /// Reads and checks a model file (or a checkpoint).
+    /// Reads and checks a model file (or a checkpoint); only a regular file within
+    /// `input::MODEL`'s cap is read.
     pub fn load(file: &Path) -> Result<Self, ModelError> {
-        let text = std::fs::read(file).map_err(|source| ModelError::Read {
-            file: file.to_path_buf(),
-            source,
-        })?;
+        let text =
+            crate::input::read(file, crate::input::MODEL).map_err(|source| ModelError::Read {
+                file: file.to_path_buf(),
+                source,
+            })?;
+        Self::parse(file, &text)
+    }
+
+    /// Parses and checks the bytes of a model file read from `file`.
+    pub fn parse(file: &Path, text: &[u8]) -> Result<Self, ModelError> {
         let corrupt = |message: String| ModelError::Corrupt {
             file: file.to_path_buf(),
             message,
         };
-        let header: Header = serde_json::from_slice(&text).map_err(|e| corrupt(e.to_string()))?;
+        let header: Header = serde_json::from_slice(text).map_err(|e| corrupt(e.to_string()))?;
         if header.format.as_deref() != Some(FORMAT) {
             return Err(corrupt(format!(
                 "`format` is {:?}, expected \"{FORMAT}\"",
@@ -137,7 +162,7 @@ impl Model {
             }
             None => return Err(corrupt("no `version`".into())),
         }
-        let model: Model = serde_json::from_slice(&text).map_err(|e| corrupt(e.to_string()))?;
+        let model: Model = serde_json::from_slice(text).map_err(|e| corrupt(e.to_string()))?;
         model.check(file)?;
         Ok(model)
     }

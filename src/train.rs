@@ -568,6 +568,9 @@ pub fn train(
     on_round: &mut dyn FnMut(&RoundLog, f64) -> ControlFlow<()>,
 ) -> Result<TrainingState, TrainError> {
     let ckpt = checkpoint_path(out);
+    // Refused before any work is done: a model or checkpoint that could not be written.
+    model::writable(out)?;
+    model::writable(&ckpt)?;
     // What `--resume` continues from must have been made with this configuration.
     let resumable = |file: &Path, model: Model, what: &str| {
         if model.state.config == *cfg {

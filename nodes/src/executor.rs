@@ -287,6 +287,7 @@ fn check_bag(bag: &Path) -> Result<(), String> {
     if !bag.is_absolute() {
         return Err(format!("bag {b}: not an absolute path"));
     }
+    reskill::input::writable(bag).map_err(|e| format!("bag {b}: {e}"))?;
     if bag.exists() {
         return Err(format!(
             "bag {b}: the file exists already, and a bag is never written over"

@@ -24,28 +24,21 @@ pub struct Loaded {
 }
 
 /// Reads and checks a finished model file; `profile` is what its announcement said of it, and
-/// `sha256` (empty: any) the hash its bytes must have.
+/// `sha256` (empty: any) the hash its bytes must have. The bytes hashed are the bytes parsed, and
+/// only a regular file within `reskill::input::MODEL`'s cap is read.
 pub fn load(path: &Path, profile: &str, sha256: &str) -> Result<Loaded, String> {
-    let hash = || {
-        std::fs::read(path)
-            .map(|bytes| sha256_hex(&bytes))
-            .map_err(|e| format!("{}: cannot read: {e}", path.display()))
-    };
-    let before = hash()?;
+    let bytes = reskill::input::read(path, reskill::input::MODEL)
+        .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    let before = sha256_hex(&bytes);
     if !sha256.is_empty() && sha256 != before {
         return Err(format!(
             "{}: its sha256 is {before}, announced {sha256}",
             path.display()
         ));
     }
-    let model = Model::load_complete(path).map_err(|e| e.to_string())?;
-    // The file is read twice (hashed, then parsed): it must be the same file both times.
-    if hash()? != before {
-        return Err(format!(
-            "{}: changed while it was read; announce it again",
-            path.display()
-        ));
-    }
+    let model = Model::parse(path, &bytes)
+        .and_then(|m| m.completed(path))
+        .map_err(|e| e.to_string())?;
     let s = &model.state;
     let info = ModelInfo {
         path: absolute(path).display().to_string(),

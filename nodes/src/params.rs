@@ -170,7 +170,8 @@ fn read_file(node: &str, file: &Path) -> Result<Vec<(String, serde_yaml_ng::Valu
         file: file.to_path_buf(),
         reason,
     };
-    let text = std::fs::read_to_string(file).map_err(|e| fail(e.to_string()))?;
+    let text =
+        reskill::input::read_text(file, reskill::input::CONFIG).map_err(|e| fail(e.to_string()))?;
     let doc: serde_yaml_ng::Value =
         serde_yaml_ng::from_str(&text).map_err(|e| fail(format!("not YAML: {e}")))?;
     let serde_yaml_ng::Value::Mapping(nodes) = doc else {

@@ -70,7 +70,8 @@ fn offered(metadata: &BTreeMap<String, String>) -> Qos {
 /// Reads the bag at `path`: a file that is not a rosbag2 MCAP bag is an error; unreadable
 /// parts are warnings.
 pub fn read(path: &Path) -> anyhow::Result<Bag> {
-    let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let bytes = reskill::input::read(path, reskill::input::BAG)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let mut header = mcap::read::LinearReader::new(&bytes)
         .map_err(|e| anyhow::anyhow!("{}: not an MCAP file ({e})", path.display()))?;
     match header.next() {

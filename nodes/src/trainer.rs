@@ -89,6 +89,8 @@ fn configure(goal: &TrainRecoveriesGoal) -> Result<(TrainConfig, PathBuf, String
         Some(dir) if dir.is_dir() => {}
         _ => return Err(format!("out {}: its folder does not exist", out.display())),
     }
+    reskill::model::writable(&out).map_err(|e| format!("out: {e}"))?;
+    reskill::model::writable(&train::checkpoint_path(&out)).map_err(|e| format!("out: {e}"))?;
     Ok((cfg, out, profile.display().to_string()))
 }
 

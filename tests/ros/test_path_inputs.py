@@ -1,0 +1,288 @@
+"""Every path that arrives from outside, over DDS and on the command line: LoadModel, the
+/reskill/model announcement, a train goal's profile and out, an execute goal's bag, a node's
+--params, `reskill replay` and `reskill play`. A device (/dev/zero), a FIFO no writer opens, a
+folder and a file over its cap are each refused with the reason within a second; the node's
+memory does not grow and its other services still answer."""
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from rcl_interfaces.msg import Log
+from rcl_interfaces.srv import ListParameters
+from reskill_msgs.action import ExecuteTask, TrainRecoveries
+from reskill_msgs.msg import ModelInfo
+from reskill_msgs.srv import ClassifyFailure, LoadModel
+
+from conftest import BIN, ROOT, start, wait_for
+
+MODEL = ROOT / "bags" / "model.json"
+BAG = ROOT / "bags" / "success.mcap"
+TINY = str(ROOT / "tests" / "data" / "train-tiny.yaml")
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+ROSOUT = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The caps of reskill::input, and what each refusal says.
+MIB = 1 << 20
+CAPS = {"model": (64 * MIB, "over the 64 MiB limit for a model file"),
+        "config": (MIB, "over the 1 MiB limit for a configuration file"),
+        "bag": (1024 * MIB, "over the 1024 MiB limit for a bag")}
+KINDS = {"device": "is a character device, not a regular file",
+         "fifo": "is a FIFO, not a regular file",
+         "folder": "is a folder, not a regular file"}
+# Refused at once: reading /dev/zero or waiting on the FIFO would never end.
+PROMPT = 1.0
+# A node's resident memory may move a little on its own; reading /dev/zero grew it by GBs.
+RSS_SLACK_KB = 16 * 1024
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    return tmp_path_factory.mktemp("path_inputs")
+
+
+@pytest.fixture(scope="module")
+def bad(work):
+    """The paths of each kind that is refused; `over(cap)` is a file one byte over `cap`
+    (sparse, so it costs no disk)."""
+    os.mkfifo(work / "fifo")
+    (work / "folder").mkdir()
+    paths = {"device": "/dev/zero", "fifo": str(work / "fifo"), "folder": str(work / "folder")}
+    for name, (cap, _) in CAPS.items():
+        with open(work / f"over-{name}", "wb") as f:
+            f.truncate(cap + 1)
+    return paths
+
+
+def over(work, cap):
+    return str(work / f"over-{cap}")
+
+
+def read_cases(work, bad, cap):
+    """(path, the reason it is refused) for each kind of path a reader refuses."""
+    return [(p, KINDS[k]) for k, p in bad.items()] + [(over(work, cap), CAPS[cap][1])]
+
+
+@pytest.fixture(scope="module")
+def launch(ros_domain, work):
+    p = start([str(BIN / "reskill"), "launch", "--logs", str(work / "logs"), "--model",
+               str(MODEL), "--params", str(ROOT / "config" / "evaluation.yaml")], ros_domain,
+              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    line = p.stdout.readline()
+    assert "up and matched" in line, line
+    yield p
+    assert p.poll() is None, "reskill launch died"
+    p.send_signal(signal.SIGINT)
+    rest, _ = p.communicate(timeout=20)
+    assert p.returncode == 0, rest
+
+
+@pytest.fixture(scope="module")
+def rcl(launch):
+    """Started once the set is up, as in test_executor."""
+    rclpy.init()
+    node = rclpy.create_node("reskill_path_peer")
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+@pytest.fixture(scope="module")
+def rosout(rcl):
+    msgs = []
+    sub = rcl.create_subscription(Log, "/rosout", msgs.append, ROSOUT)
+    yield msgs
+    rcl.destroy_subscription(sub)
+
+
+def child(launch, exe):
+    """The pid of the node `exe` that this module's own launch started."""
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                argv0 = f.read().split(b"\0")[0].decode()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == launch.pid and os.path.basename(argv0) == exe:
+            return int(pid)
+    raise AssertionError(f"{exe} is not a child of this launch")
+
+
+def rss_kb(pid):
+    with open(f"/proc/{pid}/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+
+
+class Memory:
+    """The resident memory of a node, compared before and after."""
+
+    def __init__(self, launch, exe):
+        self.exe, self.pid = exe, child(launch, exe)
+        self.before = rss_kb(self.pid)
+
+    def unchanged(self):
+        grew = rss_kb(self.pid) - self.before
+        assert grew < RSS_SLACK_KB, f"{self.exe} grew by {grew} kB"
+
+
+def timed(rcl, future, what):
+    t0 = time.monotonic()
+    wait_for(future.done, 20, what, spin=rcl)
+    took = time.monotonic() - t0
+    assert took < PROMPT, f"{what} took {took:.2f} s"
+    return future.result()
+
+
+def still_serving(rcl, node):
+    """The node's parameter service answers."""
+    client = rcl.create_client(ListParameters, f"/{node}/list_parameters")
+    assert client.wait_for_service(timeout_sec=20), f"/{node}/list_parameters"
+    r = timed(rcl, client.call_async(ListParameters.Request()), f"{node}'s parameters")
+    assert "use_sim_time" in r.result.names
+    rcl.destroy_client(client)
+
+
+def test_load_model_refuses_each_kind_at_once(rcl, launch, work, bad):
+    mem = Memory(launch, "reskill_recovery_trainer")
+    load = rcl.create_client(LoadModel, "/reskill/load_model")
+    assert load.wait_for_service(timeout_sec=20)
+    for path, reason in read_cases(work, bad, "model"):
+        a = timed(rcl, load.call_async(LoadModel.Request(path=path)), f"LoadModel {path}")
+        assert not a.success and path in a.message and reason in a.message, a.message
+        assert a.model.path == str(MODEL), a.model
+    mem.unchanged()
+    ok = timed(rcl, load.call_async(LoadModel.Request(path=str(MODEL))), "LoadModel")
+    assert ok.success, ok.message
+    still_serving(rcl, "reskill_recovery_trainer")
+    rcl.destroy_client(load)
+
+
+def train(rcl, client, goal):
+    assert client.wait_for_server(timeout_sec=20)
+    t0 = time.monotonic()
+    sent = client.send_goal_async(goal)
+    wait_for(sent.done, 20, "goal response", spin=rcl)
+    result = sent.result().get_result_async()
+    wait_for(result.done, 20, "training result", spin=rcl)
+    took = time.monotonic() - t0
+    assert took < PROMPT, f"the train goal took {took:.2f} s to end"
+    return result.result().result
+
+
+def test_a_train_goals_profile_and_out_are_refused_at_once(rcl, launch, work, bad):
+    mem = Memory(launch, "reskill_recovery_trainer")
+    client = ActionClient(rcl, TrainRecoveries, "/reskill/train_recoveries")
+    for path, reason in read_cases(work, bad, "config"):
+        r = train(rcl, client, TrainRecoveries.Goal(profile=path, seed=-1,
+                                                     out=str(work / "m.json")))
+        assert not r.success and path in r.message and reason in r.message, r.message
+    for kind, path in bad.items():
+        r = train(rcl, client, TrainRecoveries.Goal(profile=TINY, seed=-1, out=path))
+        written = KINDS[kind].replace("not a regular file", "not a regular file; only regular "
+                                      "files are written")
+        assert not r.success and path in r.message and written in r.message, r.message
+    # A resumed goal reads its finished model back: one over the cap is refused.
+    huge = over(work, "model")
+    r = train(rcl, client, TrainRecoveries.Goal(profile=TINY, seed=-1, out=huge, resume=True))
+    assert not r.success and huge in r.message and CAPS["model"][1] in r.message, r.message
+    assert os.path.getsize(huge) == CAPS["model"][0] + 1, "the file was written over"
+    mem.unchanged()
+    still_serving(rcl, "reskill_recovery_trainer")
+    client.destroy()
+
+
+def said(rcl, rosout, node, text, since):
+    def found():
+        return next((m for m in rosout[since:] if m.name == node and text in m.msg), None)
+    return wait_for(found, 20, f"{node} saying {text!r}", spin=rcl)
+
+
+def test_an_announced_model_is_refused_at_once_and_the_nodes_keep_theirs(
+        rcl, rosout, launch, work, bad):
+    nodes = ["reskill_precondition_monitor", "reskill_failure_classifier",
+             "reskill_skill_executor"]
+    mems = [Memory(launch, n) for n in nodes]
+    announce = rcl.create_publisher(ModelInfo, "/reskill/model", LATCHED)
+    wait_for(lambda: announce.get_subscription_count() >= len(nodes), 20,
+             "the nodes' model subscriptions", spin=rcl)
+    for path, reason in read_cases(work, bad, "model"):
+        since = len(rosout)
+        t0 = time.monotonic()
+        announce.publish(ModelInfo(path=path, profile="bad", loaded=True))
+        for node in nodes:
+            m = said(rcl, rosout, node, "model refused", since)
+            assert path in m.msg and reason in m.msg and f"keeping {MODEL}" in m.msg, m.msg
+        took = time.monotonic() - t0
+        assert took < PROMPT, f"refusing {path} took {took:.2f} s"
+    for m in mems:
+        m.unchanged()
+    classify = rcl.create_client(ClassifyFailure, "/reskill/classify_failure")
+    assert classify.wait_for_service(timeout_sec=20)
+    a = timed(rcl, classify.call_async(ClassifyFailure.Request(state=[0.0] * 18)), "classify")
+    assert a.success and len(a.posterior) >= 1, a.message
+    for node in nodes:
+        still_serving(rcl, node)
+    rcl.destroy_client(classify)
+    rcl.destroy_publisher(announce)
+
+
+def test_an_execute_goals_bag_is_refused_at_once(rcl, launch, work, bad):
+    mem = Memory(launch, "reskill_skill_executor")
+    client = ActionClient(rcl, ExecuteTask, "/reskill/execute_task")
+    assert client.wait_for_server(timeout_sec=20)
+    cases = [(p, KINDS[k] + "; only regular files are written") for k, p in bad.items()]
+    cases.append((over(work, "bag"), "exists already"))
+    for path, reason in cases:
+        t0 = time.monotonic()
+        sent = client.send_goal_async(ExecuteTask.Goal(strategy="open-loop", reset=True, seed=7,
+                                                       bag=path))
+        wait_for(sent.done, 20, "goal response", spin=rcl)
+        result = sent.result().get_result_async()
+        wait_for(result.done, 20, "execute result", spin=rcl)
+        took = time.monotonic() - t0
+        assert took < PROMPT, f"the goal with bag {path} took {took:.2f} s to end"
+        r = result.result().result
+        assert not r.success and path in r.message and reason in r.message, r.message
+    assert os.path.getsize(over(work, "bag")) == CAPS["bag"][0] + 1
+    mem.unchanged()
+    still_serving(rcl, "reskill_skill_executor")
+    client.destroy()
+
+
+def refused_command(argv, reason, path):
+    t0 = time.monotonic()
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=20,
+                          env=dict(os.environ, RUST_LOG="error"))
+    took = time.monotonic() - t0
+    assert done.returncode == 2, (argv, done.stdout, done.stderr)
+    assert path in done.stderr and reason in done.stderr and "panicked" not in done.stderr, \
+        done.stderr
+    assert took < PROMPT + 1.0, f"{argv} took {took:.2f} s"  # process start included
+
+
+@pytest.mark.parametrize("what", ["replay", "play", "replay --model", "replay --params",
+                                  "node --params"])
+def test_commands_refuse_each_kind_at_once(ros_domain, work, bad, what):
+    cap = {"replay": "bag", "play": "bag", "replay --model": "model"}.get(what, "config")
+    reskill = str(BIN / "reskill")
+    for path, reason in read_cases(work, bad, cap):
+        argv = {
+            "replay": [reskill, "replay", path, "--model", str(MODEL)],
+            "play": [reskill, "play", path],
+            "replay --model": [reskill, "replay", str(BAG), "--model", path],
+            "replay --params": [reskill, "replay", str(BAG), "--model", str(MODEL),
+                                "--params", path],
+            "node --params": [str(BIN / "reskill_state_estimator"), "--params", path],
+        }[what]
+        refused_command(argv, reason, path)
