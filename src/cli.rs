@@ -1,7 +1,7 @@
 //! Command-line arguments `reskill` shares with the executables it runs on the ROS side.
 
 use crate::config::SceneConfig;
-use crate::skills::SkillSet;
+use crate::robot::skills::SkillSet;
 use std::path::PathBuf;
 
 /// Where the task's configuration comes from.

@@ -292,7 +292,10 @@ impl SceneConfig {
         c.positive("gripper.friction", g.friction, 5.0)?;
         c.range("gripper.empty_width", g.empty_width, 0.0, 0.08)?;
         for i in 0..7 {
-            let (lo, hi) = (crate::kinematics::LOWER[i], crate::kinematics::UPPER[i]);
+            let (lo, hi) = (
+                crate::robot::kinematics::LOWER[i],
+                crate::robot::kinematics::UPPER[i],
+            );
             c.range(&format!("start_joints[{i}]"), self.start_joints[i], lo, hi)?;
         }
         let d = &self.door;

@@ -1,33 +1,12 @@
 //! reskill: recovery-skill learning for a Franka Panda opening a latched door (MetaReSkill).
+//!
+//! Three parts, each a folder: [`robot`] (the arm, the door and the task the method learns on),
+//! [`method`] (MetaReSkill, in the order it runs) and [`results`] (the strategies, their
+//! evaluation and what is reported); [`config`] and [`input`] are the files all of them read.
 
-pub mod allocate;
-pub mod bench;
 pub mod cli;
-pub mod cluster;
 pub mod config;
-pub mod discovery;
-pub mod episode;
-pub mod estimator;
-pub mod eval;
-pub mod features;
-pub mod gaussian;
-pub mod gmm;
-pub mod graph;
-pub mod hardware;
-pub mod heuristics;
 pub mod input;
-pub mod kinematics;
-pub mod model;
-pub mod policy;
-pub mod precondition;
-pub mod recovery;
-pub mod report;
-pub mod reps;
-pub mod rollout;
-pub mod sim;
-pub mod skills;
-pub mod stats;
-pub mod task;
-pub mod train;
-pub mod watch;
-pub mod world;
+pub mod method;
+pub mod results;
+pub mod robot;

@@ -5,13 +5,13 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use reskill::cli::{ConfigArgs, EvaluateArgs};
 use reskill::config::{ConfigError, SceneConfig};
-use reskill::eval;
-use reskill::model::Model;
-use reskill::policy::Strategy;
-use reskill::rollout::{self, Summary};
-use reskill::skills::SkillSet;
-use reskill::task::Task;
-use reskill::train::{self, AllocatorName, TrainConfig};
+use reskill::method::model::Model;
+use reskill::method::train::{self, AllocatorName, TrainConfig};
+use reskill::results::eval;
+use reskill::results::policy::Strategy;
+use reskill::results::rollout::{self, Summary};
+use reskill::robot::skills::SkillSet;
+use reskill::robot::task::Task;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -163,7 +163,7 @@ enum InputError {
     #[error(transparent)]
     Config(#[from] ConfigError),
     #[error(transparent)]
-    Model(#[from] reskill::model::ModelError),
+    Model(#[from] reskill::method::model::ModelError),
     #[error("{0}")]
     Flag(String),
 }
@@ -280,7 +280,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 "vof": state.log.last().map_or(state.initial_vof, |l| l.vof),
                 "query_wall_s": timing,
                 "wall_s": start.elapsed().as_secs_f64(),
-                "peak_rss_mib": reskill::bench::process_usage().1,
+                "peak_rss_mib": reskill::results::bench::process_usage().1,
             });
             if json {
                 println!("{summary}");
@@ -358,7 +358,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if json {
                 println!("{}", serde_json::to_string(&result)?);
             } else {
-                print!("{}", reskill::report::evaluation_text(&result));
+                print!("{}", reskill::results::report::evaluation_text(&result));
             }
         }
         Command::Report {
@@ -369,34 +369,37 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let mut runs = Vec::new();
             for m in &models {
                 let model = Model::load_complete(m).map_err(InputError::from)?;
-                runs.push(reskill::report::Run::of(&model.state));
+                runs.push(reskill::results::report::Run::of(&model.state));
             }
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             let mut md = String::from("# reskill results\n\n");
             if let Some(e) = evaluation {
                 let text = reskill::input::read_text(&e, reskill::input::EVALUATION)
                     .with_context(|| format!("reading {}", e.display()))?;
-                let eval: reskill::eval::Evaluation =
-                    serde_json::from_str(&text).map_err(|err| {
+                let eval: reskill::results::eval::Evaluation = serde_json::from_str(&text)
+                    .map_err(|err| {
                         InputError::Flag(format!(
                             "{}: not an evaluation from `reskill evaluate --json`: {err}",
                             e.display()
                         ))
                     })?;
-                md.push_str(&reskill::report::results_table(&eval));
+                md.push_str(&reskill::results::report::results_table(&eval));
                 md.push('\n');
-                md.push_str(&reskill::report::paired_table(&eval));
+                md.push_str(&reskill::results::report::paired_table(&eval));
                 md.push('\n');
-                md.push_str(&reskill::report::recovery_tables(&eval));
+                md.push_str(&reskill::results::report::recovery_tables(&eval));
                 md.push('\n');
             }
-            md.push_str(&reskill::report::comparison_table(&runs));
+            md.push_str(&reskill::results::report::comparison_table(&runs));
             md.push_str("\n![VoF](vof.svg)\n\n![allocation](allocation.svg)\n");
             std::fs::write(out.join("results.md"), &md)?;
-            std::fs::write(out.join("vof.svg"), reskill::report::vof_plot(&runs))?;
+            std::fs::write(
+                out.join("vof.svg"),
+                reskill::results::report::vof_plot(&runs),
+            )?;
             std::fs::write(
                 out.join("allocation.svg"),
-                reskill::report::allocation_plot(&runs),
+                reskill::results::report::allocation_plot(&runs),
             )?;
             print!("{md}");
         }
@@ -470,7 +473,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         } => {
             let (scene, skills) = load(&config)?;
             let handle = handle(&scene, None)?;
-            let b = reskill::bench::sim(&scene, &skills, handle, episodes, threads as usize)?;
+            let b =
+                reskill::results::bench::sim(&scene, &skills, handle, episodes, threads as usize)?;
             if json {
                 println!("{}", serde_json::to_string(&b)?);
             } else {

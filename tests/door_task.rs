@@ -2,8 +2,8 @@
 //! is known, and fail in all the physical ways when it is off by a few centimetres.
 
 use reskill::config::SceneConfig;
-use reskill::rollout::{self, Summary};
-use reskill::skills::SkillSet;
+use reskill::results::rollout::{self, Summary};
+use reskill::robot::skills::SkillSet;
 
 fn summary(sigma: f64, episodes: u64) -> Summary {
     let scene = SceneConfig::load(&SceneConfig::default_file()).unwrap();
@@ -52,9 +52,9 @@ fn two_centimetre_noise_fails_in_every_physical_way() {
 /// angles. From the true state it is the exact belief, with the door shut or opened.
 #[test]
 fn the_belief_of_a_true_state_is_anchored_at_the_handles_rest_pose() {
-    use reskill::episode::{episode_rng, sample_placement};
-    use reskill::sim::Sim;
-    use reskill::task::Task;
+    use reskill::robot::episode::{episode_rng, sample_placement};
+    use reskill::robot::sim::Sim;
+    use reskill::robot::task::Task;
     let scene = SceneConfig::load(&SceneConfig::default_file()).unwrap();
     let skills = SkillSet::load(&SkillSet::default_file(), &scene).unwrap();
     let handle = scene.handle(&scene.default_handle).unwrap().clone();

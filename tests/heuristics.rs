@@ -5,12 +5,13 @@ use nalgebra::Isometry3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use reskill::config::SceneConfig;
-use reskill::hardware::Robot;
-use reskill::precondition::{self, Chain};
-use reskill::sim::{DoorPlacement, Sim};
-use reskill::skills::{CLOSED_BELOW, SkillSet};
-use reskill::task::Task;
-use reskill::train::TrainConfig;
+use reskill::method::precondition::{self, Chain};
+use reskill::method::train::TrainConfig;
+use reskill::results::heuristics;
+use reskill::robot::hardware::Robot;
+use reskill::robot::sim::{DoorPlacement, Sim};
+use reskill::robot::skills::{CLOSED_BELOW, SkillSet};
+use reskill::robot::task::Task;
 use std::path::Path;
 
 fn task() -> Task {
@@ -54,7 +55,7 @@ fn recover_to_start_opens_the_gripper_and_returns_to_the_start_pose() {
     let mut sim = missed_grasp(&task);
     let (far, _) = tcp_error(&sim, &task.start_pose());
     assert!(far > 0.05, "the failure is {far} m from the start");
-    let Ok(()) = task.recover_to_start(&mut sim);
+    let Ok(()) = heuristics::recover_to_start(&task, &mut sim);
     assert!(
         sim.gripper_width() > CLOSED_BELOW,
         "{}",
@@ -84,7 +85,8 @@ fn recover_to_prev_reaches_a_state_of_the_failed_skills_precondition() {
             assert!(!rho.holds(&sim.world_state()), "skill {failed} could run");
             let belief = task.exact(&sim);
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let Ok(target) = task.recover_to_precondition(&mut sim, rho, &belief, &mut rng);
+            let Ok(target) =
+                heuristics::recover_to_precondition(&task, &mut sim, rho, &belief, &mut rng);
             let case = format!("skill {failed}, draw {seed}");
             assert_eq!(target.close_gripper, failed == 1, "{case}");
             assert_eq!(

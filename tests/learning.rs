@@ -4,14 +4,14 @@
 mod common;
 
 use common::{assert_input_error, reskill};
-use reskill::bench::on_threads;
 use reskill::config::SceneConfig;
-use reskill::eval;
-use reskill::model::{Model, ModelError};
-use reskill::policy::Strategy;
-use reskill::skills::SkillSet;
-use reskill::task::Task;
-use reskill::train::{self, TrainConfig};
+use reskill::method::model::{Model, ModelError};
+use reskill::method::train::{self, TrainConfig};
+use reskill::results::bench::on_threads;
+use reskill::results::eval;
+use reskill::results::policy::Strategy;
+use reskill::robot::skills::SkillSet;
+use reskill::robot::task::Task;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -287,7 +287,7 @@ fn bad_model_files_are_rejected_with_the_reason() {
     // not reach the recorded state (here: another seed's episode) is refused.
     let s = &model.state;
     let replay = |f, seed| {
-        reskill::discovery::replay(
+        reskill::method::discovery::replay(
             &task,
             &s.chain,
             &s.config.discovery,
@@ -300,7 +300,7 @@ fn bad_model_files_are_rejected_with_the_reason() {
         replay(f, s.config.seed).unwrap();
         assert!(matches!(
             replay(f, s.config.seed + 1),
-            Err(reskill::discovery::ReplayError::Diverged { .. })
+            Err(reskill::method::discovery::ReplayError::Diverged { .. })
         ));
     }
 

@@ -2,15 +2,15 @@
 //! DH kinematics, the latch, snapshots, and determinism across thread counts.
 
 use rand::{Rng, SeedableRng};
-use reskill::bench::on_threads;
 use reskill::config::SceneConfig;
-use reskill::episode::run_open_loop;
-use reskill::estimator::handle_frame;
-use reskill::hardware::Robot;
-use reskill::kinematics::{self, LOWER, UPPER};
-use reskill::rollout;
-use reskill::sim::{DoorPlacement, Sim};
-use reskill::skills::{SkillSet, execute};
+use reskill::results::bench::on_threads;
+use reskill::results::rollout;
+use reskill::robot::episode::run_open_loop;
+use reskill::robot::hardware::Robot;
+use reskill::robot::kinematics::{self, LOWER, UPPER};
+use reskill::robot::perception::handle_frame;
+use reskill::robot::sim::{DoorPlacement, Sim};
+use reskill::robot::skills::{SkillSet, execute};
 
 fn setup() -> (SceneConfig, SkillSet) {
     let scene = SceneConfig::load(&SceneConfig::default_file()).expect("shipped scene loads");

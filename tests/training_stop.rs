@@ -2,10 +2,10 @@
 //! completed query in its checkpoint, and resuming it ends with the model of a run never stopped.
 
 use reskill::config::SceneConfig;
-use reskill::model::Model;
-use reskill::skills::SkillSet;
-use reskill::task::Task;
-use reskill::train::{self, TrainConfig, TrainError};
+use reskill::method::model::Model;
+use reskill::method::train::{self, TrainConfig, TrainError};
+use reskill::robot::skills::SkillSet;
+use reskill::robot::task::Task;
 use std::ops::ControlFlow;
 use std::path::Path;
 

@@ -8,14 +8,14 @@
 //! episodes (sigma 2 cm, seed 1) over DDS at real_time_factor 0 and in-process, wall time each.
 
 use reskill::config::SceneConfig;
-use reskill::episode::run_open_loop;
-use reskill::skills::SkillSet;
+use reskill::robot::episode::run_open_loop;
+use reskill::robot::skills::SkillSet;
 use reskill_msgs::RosType;
 use reskill_msgs::geometry_msgs::PoseStamped;
 use reskill_msgs::std_msgs::Header;
-use reskill_nodes::episodes::SimEpisodes;
-use reskill_nodes::process::NodeProcess;
+use reskill_nodes::executor::episodes::SimEpisodes;
 use reskill_nodes::ros;
+use reskill_nodes::ros::process::NodeProcess;
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -68,7 +68,8 @@ fn latency(n: usize) -> anyhow::Result<()> {
         .create_subscription::<PoseStamped>(&dp, Some(qos))
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     std::thread::sleep(Duration::from_secs(2));
-    let base = reskill_nodes::sim::to_pose(&reskill::hardware::Robot::tcp_pose(&sim.robot));
+    let base =
+        reskill_nodes::ros::pose::to_pose(&reskill::robot::hardware::Robot::tcp_pose(&sim.robot));
     let mut pending: HashMap<u64, Instant> = HashMap::new();
     let mut latencies = Vec::with_capacity(n);
     let mut next = Instant::now();
@@ -144,7 +145,7 @@ fn speed(n: u64) -> anyhow::Result<()> {
 fn main() -> anyhow::Result<()> {
     // SAFETY: before any thread starts.
     unsafe {
-        std::env::set_var("ROS_DOMAIN_ID", "178");
+        std::env::set_var("ROS_DOMAIN_ID", "88");
         std::env::set_var("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST");
     }
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -12,8 +12,8 @@ use reskill_msgs::RosType;
 use reskill_msgs::geometry_msgs::PoseStamped;
 use reskill_msgs::reskill_msgs::{Belief, ExecuteTask, ExecuteTaskGoal, SymbolicState};
 use reskill_nodes::launch::{self, NodeSet, Options};
-use reskill_nodes::model_watch::subscribe;
 use reskill_nodes::ros;
+use reskill_nodes::ros::model_watch::subscribe;
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -50,7 +50,7 @@ fn report(what: &str, mut xs: Vec<f64>) {
 fn main() -> anyhow::Result<()> {
     // SAFETY: before any thread starts.
     unsafe {
-        std::env::set_var("ROS_DOMAIN_ID", "179");
+        std::env::set_var("ROS_DOMAIN_ID", "89");
         std::env::set_var("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST");
         std::env::set_var("RUST_LOG", "error");
     }

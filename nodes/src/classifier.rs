@@ -4,22 +4,22 @@
 //! that of exactly the state the monitor judged); `/reskill/classify_failure` answers for any
 //! state. It follows `/reskill/model` (see [`ModelWatch`]).
 
-use crate::model_watch::{ModelWatch, advertise, describe, read_at_start, subscribe};
 use crate::monitor::{finite_state, judge};
-use crate::params::{self, Declared, Get, Values};
 use crate::ros;
-use reskill::cluster::FailureModes;
-use reskill::features::features;
-use reskill::precondition::Chain;
-use reskill::world::{self, WorldState};
-use reskill_msgs::builtin_interfaces::Time;
+use crate::ros::model_watch::{advertise, subscribe};
+use crate::ros::params::{self, Declared, Get, Values};
+use crate::ros::shell::Shell;
+use reskill::method::cluster::FailureModes;
+use reskill::method::features::features;
+use reskill::method::precondition::Chain;
+use reskill::robot::world::{self, WorldState};
 use reskill_msgs::reskill_msgs::{
     ClassifyFailure, ClassifyFailureRequest, ClassifyFailureResponse, FailureMode, SymbolicState,
 };
 use reskill_msgs::std_msgs::Header;
 use reskill_msgs::{RosService, RosType};
 use ros2_client::ros2::LogLevel;
-use ros2_client::{Node, Publisher, Server, ServiceMapping, Subscription};
+use ros2_client::{Publisher, Server, ServiceMapping, Subscription};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -91,8 +91,7 @@ pub fn declared() -> Vec<Declared> {
 type ClassifyServer = Server<ClassifyFailureRequest, ClassifyFailureResponse>;
 
 pub struct ClassifierNode {
-    node: Node,
-    model: ModelWatch,
+    shell: Shell,
     symbolic: Subscription<SymbolicState>,
     modes: Publisher<FailureMode>,
     server: ClassifyServer,
@@ -101,27 +100,22 @@ pub struct ClassifierNode {
 
 impl ClassifierNode {
     pub fn new(values: Values) -> anyhow::Result<Self> {
-        let context = ros::context()?;
-        let mut node = ros::node(&context, NODE, &values, read_at_start)?;
-        let model = ModelWatch::new(
-            &mut node,
-            &values.string("model_topic"),
-            &values.string("model"),
-        )?;
+        let mut shell = Shell::new(NODE, &values)?;
         let qos = ros::reliable(100);
         let symbolic = subscribe(
-            &mut node,
+            &mut shell.node,
             &values.string("symbolic_state_topic"),
             SymbolicState::type_name(),
             qos.clone(),
         )?;
         let modes = advertise(
-            &mut node,
+            &mut shell.node,
             &values.string("failure_mode_topic"),
             FailureMode::type_name(),
             qos,
         )?;
-        let server = node
+        let server = shell
+            .node
             .create_server(
                 ServiceMapping::Enhanced,
                 &ros::name(&values.string("classify_service"))?,
@@ -130,31 +124,25 @@ impl ClassifierNode {
                 ros::reliable(10),
             )
             .map_err(|e| anyhow::anyhow!("classify service: {e:?}"))?;
-        ros::spin(&mut node)?;
+        ros::spin(&mut shell.node)?;
         let me = ClassifierNode {
-            node,
-            model,
+            shell,
             symbolic,
             modes,
             server,
             said_refused: false,
         };
-        let msg = match me.model.current() {
-            Some(m) => format!("classifying with the model {}", describe(&m.info)),
-            None => "no model loaded: waiting for one on /reskill/model".into(),
-        };
-        me.log(LogLevel::Info, &msg);
+        me.shell.say_model(
+            "classifying",
+            "no model loaded: waiting for one on /reskill/model",
+        );
         Ok(me)
-    }
-
-    fn log(&self, level: LogLevel, msg: &str) {
-        ros::log(&self.node, Time::now(), level, msg);
     }
 
     /// Runs until `stop` is set (SIGINT or SIGTERM).
     pub fn run(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
         while !stop.load(Ordering::Relaxed) {
-            self.model.poll(&self.node);
+            self.shell.follow_model();
             let mut any = false;
             loop {
                 match self.server.receive_request() {
@@ -162,13 +150,15 @@ impl ClassifierNode {
                         any = true;
                         let resp = self.answer(&req);
                         if let Err(e) = self.server.send_response(id, resp) {
-                            self.log(LogLevel::Warn, &format!("classify_failure answer: {e:?}"));
+                            self.shell
+                                .log(LogLevel::Warn, &format!("classify_failure answer: {e:?}"));
                         }
                     }
                     Ok(None) => break,
                     Err(e) => {
                         // A request that does not decode: its client gets no answer.
-                        self.log(LogLevel::Warn, &format!("classify_failure request: {e:?}"));
+                        self.shell
+                            .log(LogLevel::Warn, &format!("classify_failure request: {e:?}"));
                         break;
                     }
                 }
@@ -183,7 +173,7 @@ impl ClassifierNode {
                 std::thread::sleep(Duration::from_millis(1));
             }
         }
-        self.log(LogLevel::Info, "stopping");
+        self.shell.log(LogLevel::Info, "stopping");
         Ok(())
     }
 
@@ -195,7 +185,7 @@ impl ClassifierNode {
             posterior: vec![],
             is_failure: false,
         };
-        let Some(model) = self.model.current() else {
+        let Some(model) = self.shell.model.current() else {
             return refuse("no model loaded".into());
         };
         let s = &model.model.state;
@@ -212,7 +202,7 @@ impl ClassifierNode {
     }
 
     fn publish(&mut self, judged: SymbolicState) {
-        let Some(model) = self.model.current() else {
+        let Some(model) = self.shell.model.current() else {
             return;
         };
         let s = &model.model.state;
@@ -225,7 +215,7 @@ impl ClassifierNode {
             Err(why) => {
                 if !self.said_refused {
                     self.said_refused = true;
-                    self.log(
+                    self.shell.log(
                         LogLevel::Warn,
                         &format!("failure state not classified: {why}"),
                     );
@@ -240,7 +230,7 @@ mod tests {
     use super::*;
     use crate::monitor::tests::{around, chain, state};
     use rand::SeedableRng;
-    use reskill::cluster::ClusteringConfig;
+    use reskill::method::cluster::ClusteringConfig;
 
     #[test]
     fn the_mode_is_the_most_probable_and_the_posterior_sums_to_one() {

@@ -4,10 +4,10 @@
 //! drives the in-process simulator, `reskill_sim` or a real Panda under franka_ros2.
 
 use crate::ros;
-use crate::sim::unit;
+use crate::ros::pose::unit;
 use nalgebra::{Isometry3, Quaternion, Translation3};
-use reskill::hardware::{Robot, RobotError};
-use reskill::kinematics::Joints;
+use reskill::robot::hardware::{Robot, RobotError};
+use reskill::robot::kinematics::Joints;
 use reskill_msgs::franka_msgs::{Grasp, GraspEpsilon, GraspGoal, Move, MoveGoal};
 use reskill_msgs::geometry_msgs::PoseStamped;
 use reskill_msgs::sensor_msgs::JointState;
@@ -245,7 +245,7 @@ impl FrankaRobot {
                 stamp: ros::stamp(now),
                 frame_id: self.frame_id.clone(),
             },
-            pose: crate::sim::to_pose(&self.target),
+            pose: crate::ros::pose::to_pose(&self.target),
         };
         if self.equilibrium.publish(msg).is_err() {
             self.error = Some("equilibrium pose could not be sent".into());

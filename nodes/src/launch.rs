@@ -6,14 +6,14 @@
 //! the trainer's action, then run the evaluation episodes of every strategy through the
 //! executor's action, and compare them with the same model evaluated in-process.
 
-use crate::model_watch;
-use crate::process::NodeProcess;
 use crate::ros;
+use crate::ros::model_watch;
+use crate::ros::process::NodeProcess;
 use reskill::config::SceneConfig;
-use reskill::eval::{self, Outcome};
-use reskill::policy::Strategy;
-use reskill::skills::SkillSet;
-use reskill::task::Task;
+use reskill::results::eval::{self, Outcome};
+use reskill::results::policy::Strategy;
+use reskill::robot::skills::SkillSet;
+use reskill::robot::task::Task;
 use reskill_msgs::RosAction;
 use reskill_msgs::reskill_msgs::{
     ExecuteTask, ExecuteTaskGoal, ExecuteTaskResult, TrainRecoveries, TrainRecoveriesGoal,

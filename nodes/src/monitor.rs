@@ -4,17 +4,17 @@
 //! evaluation protocol judges the believed state (`Chain::applicable_skill`). Without a model
 //! it publishes nothing and says so once; it follows `/reskill/model` (see [`ModelWatch`]).
 
-use crate::model_watch::{ModelWatch, advertise, describe, read_at_start, subscribe};
-use crate::params::{self, Declared, Get, Values};
 use crate::ros;
-use reskill::precondition::{Chain, HOLDS_AT};
-use reskill::world::{self, WorldState};
+use crate::ros::model_watch::{advertise, subscribe};
+use crate::ros::params::{self, Declared, Get, Values};
+use crate::ros::shell::Shell;
+use reskill::method::precondition::{Chain, HOLDS_AT};
+use reskill::robot::world::{self, WorldState};
 use reskill_msgs::RosType;
-use reskill_msgs::builtin_interfaces::Time;
 use reskill_msgs::reskill_msgs::{Belief, SymbolicState};
 use reskill_msgs::std_msgs::Header;
 use ros2_client::ros2::LogLevel;
-use ros2_client::{Node, Publisher, Subscription};
+use ros2_client::{Publisher, Subscription};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -106,8 +106,7 @@ pub fn declared() -> Vec<Declared> {
 }
 
 pub struct MonitorNode {
-    node: Node,
-    model: ModelWatch,
+    shell: Shell,
     beliefs: Subscription<Belief>,
     symbolic: Publisher<SymbolicState>,
     /// Whether the lack of a model, and a refused belief since the last good one, were logged.
@@ -117,51 +116,39 @@ pub struct MonitorNode {
 
 impl MonitorNode {
     pub fn new(values: Values) -> anyhow::Result<Self> {
-        let context = ros::context()?;
-        let mut node = ros::node(&context, NODE, &values, read_at_start)?;
-        let model = ModelWatch::new(
-            &mut node,
-            &values.string("model_topic"),
-            &values.string("model"),
-        )?;
+        let mut shell = Shell::new(NODE, &values)?;
         let qos = ros::reliable(100);
         let beliefs = subscribe(
-            &mut node,
+            &mut shell.node,
             &values.string("belief_topic"),
             Belief::type_name(),
             qos.clone(),
         )?;
         let symbolic = advertise(
-            &mut node,
+            &mut shell.node,
             &values.string("symbolic_state_topic"),
             SymbolicState::type_name(),
             qos,
         )?;
-        ros::spin(&mut node)?;
+        ros::spin(&mut shell.node)?;
         let me = MonitorNode {
-            node,
-            model,
+            shell,
             beliefs,
             symbolic,
             said_no_model: false,
             said_refused: false,
         };
-        let msg = match me.model.current() {
-            Some(m) => format!("monitoring with the model {}", describe(&m.info)),
-            None => "no model loaded: waiting for one on /reskill/model".into(),
-        };
-        me.log(LogLevel::Info, &msg);
+        me.shell.say_model(
+            "monitoring",
+            "no model loaded: waiting for one on /reskill/model",
+        );
         Ok(me)
-    }
-
-    fn log(&self, level: LogLevel, msg: &str) {
-        ros::log(&self.node, Time::now(), level, msg);
     }
 
     /// Runs until `stop` is set (SIGINT or SIGTERM).
     pub fn run(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
         while !stop.load(Ordering::Relaxed) {
-            self.model.poll(&self.node);
+            self.shell.follow_model();
             let mut any = false;
             while let Ok(Some((b, _))) = self.beliefs.take() {
                 any = true;
@@ -171,15 +158,15 @@ impl MonitorNode {
                 std::thread::sleep(Duration::from_millis(1));
             }
         }
-        self.log(LogLevel::Info, "stopping");
+        self.shell.log(LogLevel::Info, "stopping");
         Ok(())
     }
 
     fn judge(&mut self, belief: Belief) {
-        let Some(model) = self.model.current() else {
+        let Some(model) = self.shell.model.current() else {
             if !self.said_no_model {
                 self.said_no_model = true;
-                self.log(
+                self.shell.log(
                     LogLevel::Warn,
                     "no model loaded: no symbolic state is published until one is announced on /reskill/model",
                 );
@@ -195,7 +182,8 @@ impl MonitorNode {
             Err(why) => {
                 if !self.said_refused {
                     self.said_refused = true;
-                    self.log(LogLevel::Warn, &format!("belief refused: {why}"));
+                    self.shell
+                        .log(LogLevel::Warn, &format!("belief refused: {why}"));
                 }
             }
         }
@@ -206,7 +194,7 @@ impl MonitorNode {
 pub(crate) mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
-    use reskill::precondition::Precondition;
+    use reskill::method::precondition::Precondition;
 
     /// A state at rest in front of a shut door at 0.6 m, the TCP at `tcp_from_handle` from the
     /// handle and the gripper opened `gripper` wide; `hinge` the door's opening.

@@ -4,12 +4,12 @@
 //! completed one, and a later goal with `resume` continues it), `/reskill/load_model`, and
 //! `/reskill/model` (latched) announcing the current model to the other nodes.
 
-use crate::action::{Arrival, Goals};
-use crate::model_watch;
-use crate::params::{self, Declared, Get, Values};
 use crate::ros;
-use reskill::task::Task;
-use reskill::train::{self, RoundLog, TrainConfig, TrainError};
+use crate::ros::action::{Arrival, Goals};
+use crate::ros::model_watch;
+use crate::ros::params::{self, Declared, Get, Values};
+use reskill::method::train::{self, RoundLog, TrainConfig, TrainError};
+use reskill::robot::task::Task;
 use reskill_msgs::reskill_msgs::{
     LoadModel, LoadModelRequest, LoadModelResponse, ModelInfo, TrainRecoveries,
     TrainRecoveriesFeedback, TrainRecoveriesGoal, TrainRecoveriesResult, TrainingProgress,
@@ -89,8 +89,9 @@ fn configure(goal: &TrainRecoveriesGoal) -> Result<(TrainConfig, PathBuf, String
         Some(dir) if dir.is_dir() => {}
         _ => return Err(format!("out {}: its folder does not exist", out.display())),
     }
-    reskill::model::writable(&out).map_err(|e| format!("out: {e}"))?;
-    reskill::model::writable(&train::checkpoint_path(&out)).map_err(|e| format!("out: {e}"))?;
+    reskill::method::train::checkpoint::writable(&out).map_err(|e| format!("out: {e}"))?;
+    reskill::method::train::checkpoint::writable(&train::checkpoint_path(&out))
+        .map_err(|e| format!("out: {e}"))?;
     Ok((cfg, out, profile.display().to_string()))
 }
 

@@ -2,11 +2,11 @@
 //! same skill code as in-process, only franka_ros2's names between them.
 
 use reskill::config::SceneConfig;
-use reskill::episode::run_open_loop;
-use reskill::skills::SkillSet;
-use reskill_nodes::episodes::SimEpisodes;
-use reskill_nodes::process::NodeProcess;
+use reskill::robot::episode::run_open_loop;
+use reskill::robot::skills::SkillSet;
+use reskill_nodes::executor::episodes::SimEpisodes;
 use reskill_nodes::ros;
+use reskill_nodes::ros::process::NodeProcess;
 use std::path::Path;
 use std::time::Duration;
 

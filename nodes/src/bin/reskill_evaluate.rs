@@ -1,16 +1,16 @@
 //! `reskill evaluate --bag DIR`: the in-process evaluation, every episode also written into a
-//! bag (see `reskill_nodes::evaluation_bag`). `reskill evaluate --bag` runs it.
+//! bag (see `reskill_nodes::bag::evaluation`). `reskill evaluate --bag` runs it.
 
 use clap::Parser;
 use reskill::cli::EvaluateArgs;
 use reskill::config::SceneConfig;
-use reskill::eval::{self, Episode};
-use reskill::policy::Strategy;
-use reskill::skills::SkillSet;
-use reskill::task::Task;
-use reskill::watch::Watch;
-use reskill_nodes::evaluation_bag::EvaluationBags;
-use reskill_nodes::model_watch;
+use reskill::results::eval::{self, Episode};
+use reskill::results::policy::Strategy;
+use reskill::results::watch::Watch;
+use reskill::robot::skills::SkillSet;
+use reskill::robot::task::Task;
+use reskill_nodes::bag::evaluation::EvaluationBags;
+use reskill_nodes::ros::model_watch;
 use std::sync::Mutex;
 
 /// Evaluate a model in-process with the paper's protocol for every strategy, as `reskill
@@ -94,7 +94,7 @@ fn run(Args { evaluate: args }: Args) -> anyhow::Result<()> {
     if args.json {
         println!("{}", serde_json::to_string(&result)?);
     } else {
-        print!("{}", reskill::report::evaluation_text(&result));
+        print!("{}", reskill::results::report::evaluation_text(&result));
         println!(
             "{} episodes' bags in {}",
             seeds * episodes * Strategy::ALL.len(),

@@ -2,7 +2,8 @@
 //!
 //! `reskill_failure_classifier [--model FILE] [--params FILE] [--ros-args -p name:=value ...]`
 
-use reskill_nodes::{classifier, model_watch, ros};
+use reskill_nodes::classifier;
+use reskill_nodes::ros::{self, model_watch};
 
 fn main() -> std::process::ExitCode {
     let cl = model_watch::command_line(std::env::args().skip(1));

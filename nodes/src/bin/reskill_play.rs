@@ -1,7 +1,7 @@
-//! `reskill play`: a rosbag2 MCAP bag published over DDS (see `reskill_nodes::play`).
+//! `reskill play`: a rosbag2 MCAP bag published over DDS (see `reskill_nodes::bag::play`).
 
 use clap::Parser;
-use reskill_nodes::play;
+use reskill_nodes::bag::play;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 

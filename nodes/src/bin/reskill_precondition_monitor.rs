@@ -2,7 +2,8 @@
 //!
 //! `reskill_precondition_monitor [--model FILE] [--params FILE] [--ros-args -p name:=value ...]`
 
-use reskill_nodes::{model_watch, monitor, ros};
+use reskill_nodes::monitor;
+use reskill_nodes::ros::{self, model_watch};
 
 fn main() -> std::process::ExitCode {
     let cl = model_watch::command_line(std::env::args().skip(1));

@@ -1,7 +1,7 @@
-//! `reskill record`: the node set's topics into a rosbag2 MCAP bag (see `reskill_nodes::record`).
+//! `reskill record`: the node set's topics into a rosbag2 MCAP bag (see `reskill_nodes::bag::record`).
 
 use clap::Parser;
-use reskill_nodes::record;
+use reskill_nodes::bag::record;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;

@@ -2,7 +2,8 @@
 //!
 //! `reskill_recovery_trainer [--model FILE] [--params FILE] [--ros-args -p name:=value ...]`
 
-use reskill_nodes::{model_watch, ros, trainer};
+use reskill_nodes::ros::{self, model_watch};
+use reskill_nodes::trainer;
 
 fn main() -> std::process::ExitCode {
     let cl = model_watch::command_line(std::env::args().skip(1));

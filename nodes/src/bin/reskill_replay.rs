@@ -1,8 +1,10 @@
-//! `reskill replay`: bag replay evaluation without DDS (see `reskill_nodes::replay`).
+//! `reskill replay`: bag replay evaluation without DDS (see `reskill_nodes::bag::replay`).
 
 use clap::Parser;
-use reskill_nodes::params::{self, CommandLine, Get};
-use reskill_nodes::{estimator, model_watch, play, replay};
+use reskill_nodes::bag::{play, replay};
+use reskill_nodes::estimator;
+use reskill_nodes::ros::model_watch;
+use reskill_nodes::ros::params::{self, CommandLine, Get};
 use ros2_client::ParameterValue;
 use std::path::PathBuf;
 

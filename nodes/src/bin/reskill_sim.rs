@@ -2,7 +2,8 @@
 //!
 //! `reskill_sim [--params FILE] [--ros-args -p name:=value ...]`
 
-use reskill_nodes::{params, ros, sim};
+use reskill_nodes::ros::{self, params};
+use reskill_nodes::sim;
 
 fn main() -> std::process::ExitCode {
     let cl = params::CommandLine::parse(std::env::args().skip(1));

@@ -2,7 +2,8 @@
 //!
 //! `reskill_state_estimator [--params FILE] [--ros-args -p name:=value ...]`
 
-use reskill_nodes::{estimator, params, ros};
+use reskill_nodes::estimator;
+use reskill_nodes::ros::{self, params};
 
 fn main() -> std::process::ExitCode {
     let cl = params::CommandLine::parse(std::env::args().skip(1));

@@ -1,0 +1,482 @@
+//! The executor's arm: the worker thread that owns the robot and the judgements (belief,
+//! symbolic state, failure mode), and runs one goal's episode at a time on it, skill by skill,
+//! as the strategy's policy chooses.
+
+use super::{EXECUTOR_STREAM, HOLD_STEP, Job, Report, event_of, facts};
+use crate::bag::episode::EpisodeBags;
+use crate::franka::{FrankaRobot, Names};
+use crate::ros;
+use crate::ros::model_watch::{advertise, subscribe};
+use crate::ros::params::{Get, Values};
+use reskill::results::policy::{Choice, Policy, Strategy};
+use reskill::robot::episode::episode_rng;
+use reskill::robot::hardware::{Robot, RobotError};
+use reskill::robot::kinematics::Joints;
+use reskill::robot::task::Task;
+use reskill::robot::world::WorldState;
+use reskill_msgs::reskill_msgs::{
+    Belief, ExecuteTaskFeedback, ExecuteTaskGoal, ExecuteTaskResult, FailureMode, ResetEpisode,
+    ResetEpisodeRequest, ResetEpisodeResponse, SkillEvent, SymbolicState,
+};
+use reskill_msgs::std_msgs::Header;
+use reskill_msgs::{RosService, RosType};
+use ros2_client::action::GoalStatusEnum;
+use ros2_client::ros2::LogLevel;
+use ros2_client::{Client, Node, Publisher, ServiceMapping, Subscription};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, Sender};
+use std::time::{Duration, Instant};
+
+/// Why an episode ended early.
+enum Halt {
+    Canceled,
+    Failed(String),
+}
+
+impl From<RobotError> for Halt {
+    fn from(e: RobotError) -> Self {
+        match e {
+            RobotError::Stopped => Halt::Canceled,
+            e => Halt::Failed(e.to_string()),
+        }
+    }
+}
+
+/// The arm and the judgements, owned by the worker thread.
+pub(super) struct Arm {
+    task: Task,
+    robot: FrankaRobot,
+    beliefs: Subscription<Belief>,
+    symbolic: Subscription<SymbolicState>,
+    failure_modes: Subscription<FailureMode>,
+    events: Publisher<SkillEvent>,
+    reset: Client<ResetEpisodeRequest, ResetEpisodeResponse>,
+    protocol: bool,
+    max_observations: u64,
+    timeout: Duration,
+    /// The recorder of goals' bags, from the first goal with one.
+    bags: Option<EpisodeBags>,
+}
+
+/// A judged belief: the belief, the monitor's symbolic state and, on a failure, the mode.
+struct Judged {
+    belief: Belief,
+    symbolic: Option<SymbolicState>,
+    mode: Option<FailureMode>,
+}
+
+impl Arm {
+    pub(super) fn new(node: &mut Node, values: &Values, task: Task) -> anyhow::Result<Self> {
+        let names = Names {
+            arm_id: values.string("arm_id"),
+            joint_states: values.string("joint_states_topic"),
+            current_pose: values.string("current_pose_topic"),
+            equilibrium_pose: values.string("equilibrium_pose_topic"),
+            gripper: values.string("gripper_namespace"),
+        };
+        let robot = FrankaRobot::new(node, &names)?;
+        let qos = ros::reliable(1000);
+        let beliefs = subscribe(
+            node,
+            &values.string("belief_topic"),
+            Belief::type_name(),
+            qos.clone(),
+        )?;
+        let symbolic = subscribe(
+            node,
+            &values.string("symbolic_state_topic"),
+            SymbolicState::type_name(),
+            qos.clone(),
+        )?;
+        let failure_modes = subscribe(
+            node,
+            &values.string("failure_mode_topic"),
+            FailureMode::type_name(),
+            qos,
+        )?;
+        let events = advertise(
+            node,
+            &values.string("skill_events_topic"),
+            SkillEvent::type_name(),
+            ros::reliable(100),
+        )?;
+        let reset = node
+            .create_client(
+                ServiceMapping::Enhanced,
+                &ros::name(&values.string("reset_service"))?,
+                &ResetEpisode::type_name(),
+                ros::reliable(10),
+                ros::reliable(10),
+            )
+            .map_err(|e| anyhow::anyhow!("reset client: {e:?}"))?;
+        Ok(Arm {
+            task,
+            robot,
+            beliefs,
+            symbolic,
+            failure_modes,
+            events,
+            reset,
+            protocol: values.string("estimator") == "protocol",
+            max_observations: values.integer("protocol_max_observations") as u64,
+            timeout: Duration::from_secs_f64(values.double("judgement_timeout")),
+            bags: None,
+        })
+    }
+
+    pub(super) fn serve(mut self, jobs: Receiver<Job>, reports: Sender<Report>) {
+        while let Ok(job) = jobs.recv() {
+            let (status, result) = self.episode(&job, &reports);
+            if reports.send(Report::Done(status, result)).is_err() {
+                return;
+            }
+        }
+    }
+
+    fn episode(
+        &mut self,
+        job: &Job,
+        reports: &Sender<Report>,
+    ) -> (GoalStatusEnum, ExecuteTaskResult) {
+        let mut result = ExecuteTaskResult {
+            model_sha256: job
+                .model
+                .as_ref()
+                .map_or(String::new(), |m| m.info.sha256.clone()),
+            ..Default::default()
+        };
+        let outcome = self.run(job, reports, &mut result);
+        result.cost_m = self.robot.path_length();
+        let (status, outcome) = match outcome {
+            Ok(message) => {
+                result.message = message;
+                let outcome = if result.success {
+                    "door open"
+                } else {
+                    "door shut"
+                };
+                (GoalStatusEnum::Succeeded, outcome)
+            }
+            Err(Halt::Canceled) => {
+                self.robot.hold();
+                result.message = "canceled: the arm holds where it was".into();
+                (GoalStatusEnum::Canceled, "canceled")
+            }
+            Err(Halt::Failed(why)) => {
+                self.robot.hold();
+                let _ = reports.send(Report::Log(LogLevel::Error, format!("task aborted: {why}")));
+                result.message = why;
+                (GoalStatusEnum::Aborted, "aborted")
+            }
+        };
+        if let Some(bags) = self.bags.as_ref().filter(|_| !job.goal.bag.is_empty()) {
+            let estimator = if self.protocol { "protocol" } else { "kalman" };
+            let facts = facts(job, &result, outcome, estimator);
+            match bags.finish(facts) {
+                Ok(wrote) => result.message += &format!("; {wrote}"),
+                Err(why) if status == GoalStatusEnum::Succeeded => {
+                    result.message += &format!("; {why}");
+                    return (GoalStatusEnum::Aborted, result);
+                }
+                Err(_) => {}
+            }
+        }
+        (status, result)
+    }
+
+    /// The episode; its end's message, with the result filled in as it goes.
+    fn run(
+        &mut self,
+        job: &Job,
+        reports: &Sender<Report>,
+        result: &mut ExecuteTaskResult,
+    ) -> Result<String, Halt> {
+        let goal = &job.goal;
+        let values = match &job.model {
+            Some(m) => Some(
+                m.model
+                    .state
+                    .graph
+                    .value_iteration()
+                    .map_err(|e| Halt::Failed(format!("the model's skill graph: {e}")))?,
+            ),
+            None => None,
+        };
+        let model = job
+            .model
+            .as_ref()
+            .map(|m| &m.model.state)
+            .zip(values.as_ref());
+        let mut policy = Policy::new(job.strategy, model, self.task.skills.nominal.len())
+            .map_err(Halt::Failed)?;
+        let mut rng = episode_rng(goal.seed ^ EXECUTOR_STREAM, goal.episode);
+        // The bag starts before the reset: the observations the estimator takes for the task's
+        // first belief may come before the task's start event does.
+        if !goal.bag.is_empty() {
+            self.bags
+                .get_or_insert_with(EpisodeBags::spawn)
+                .start(goal.bag.clone().into())
+                .map_err(Halt::Failed)?;
+        }
+        if goal.reset {
+            self.reset_episode(goal)?;
+        } else {
+            self.robot.connect(self.timeout).map_err(|e| {
+                Halt::Failed(format!("{e}: is the arm (reskill_sim or franka_ros2) up?"))
+            })?;
+        }
+        self.robot.hold();
+        self.drain_judgements();
+        self.event(SkillEvent::KIND_TASK, job.strategy.name(), true, -1, -1, "");
+        let mut actions = 0u32;
+        let mut open_loop_belief = None;
+        let message = loop {
+            let judged = self.judged(actions, job, model.is_some())?;
+            let state = WorldState(judged.belief.state);
+            if state.hinge_angle() >= self.task.scene.door.success_angle {
+                result.success = true;
+                break "the door is open".to_string();
+            }
+            if actions >= goal.max_skills {
+                break format!("the door is shut after {actions} skills, the most allowed");
+            }
+            let belief = match (job.strategy, &open_loop_belief) {
+                (Strategy::OpenLoop, Some(b)) => *b,
+                _ => self.task.belief(state),
+            };
+            if job.strategy == Strategy::OpenLoop {
+                open_loop_belief = Some(belief);
+            }
+            let applicable = judged
+                .symbolic
+                .as_ref()
+                .and_then(|s| usize::try_from(s.applicable_skill).ok());
+            let mode = judged.mode.as_ref();
+            let choice = policy
+                .next(&state, applicable, || {
+                    mode.map_or(0, |m| m.mode.max(0) as usize)
+                })
+                .map_err(|e| Halt::Failed(format!("the model's skill graph: {e}")))?;
+            let name = choice.skill_name(&self.task);
+            let _ = reports.send(Report::Feedback(Box::new(ExecuteTaskFeedback {
+                skill: name.clone(),
+                reason: policy.reason(&choice, &self.task),
+                symbolic_state: judged.symbolic.clone().unwrap_or_default(),
+                failure_mode: mode.map_or(-1, |m| m.mode),
+                posterior: mode.map_or(vec![], |m| m.posterior.clone()),
+            })));
+            let (kind, mode_id, target) = match &choice {
+                Choice::Stop(why) => break why.clone(),
+                Choice::Recovery { mode, target, .. } => {
+                    result.recoveries.push(format!("({mode}, {target})"));
+                    event_of(&choice)
+                }
+                _ => event_of(&choice),
+            };
+            self.event(kind, &name, true, mode_id, target, "");
+            result.skills.push(name.clone());
+            let mut arm = Stoppable {
+                robot: &mut self.robot,
+                stop: &job.stop,
+            };
+            let ran = policy.run(&choice, &self.task, &mut arm, &belief, &mut rng);
+            self.event(
+                kind,
+                &name,
+                false,
+                mode_id,
+                target,
+                if ran.is_ok() { "ran" } else { "stopped" },
+            );
+            ran?;
+            actions += 1;
+        };
+        self.event(
+            SkillEvent::KIND_TASK,
+            job.strategy.name(),
+            false,
+            -1,
+            -1,
+            if result.success {
+                "door open"
+            } else {
+                "door shut"
+            },
+        );
+        Ok(message)
+    }
+
+    /// Starts the goal's sim episode and waits for the arm's state from its start.
+    fn reset_episode(&mut self, goal: &ExecuteTaskGoal) -> Result<(), Halt> {
+        let request = ResetEpisodeRequest {
+            seed: goal.seed,
+            episode: goal.episode,
+            handle: goal.handle.clone(),
+            sigma: goal.sigma,
+        };
+        let start = crate::executor::episodes::reset(&self.reset, request, self.timeout)
+            .map_err(|e| Halt::Failed(e.to_string()))?;
+        self.robot.wait_for_state(start).map_err(Halt::from)
+    }
+
+    fn event(&self, kind: &str, skill: &str, start: bool, mode: i32, target: i32, outcome: &str) {
+        let _ = self.events.publish(SkillEvent {
+            header: Header {
+                stamp: ros::stamp(self.robot.now_ns()),
+                frame_id: String::new(),
+            },
+            kind: kind.into(),
+            skill: skill.into(),
+            start,
+            failure_mode: mode,
+            target,
+            outcome: outcome.into(),
+        });
+    }
+
+    /// Drops judgements of an earlier episode.
+    fn drain_judgements(&mut self) {
+        while let Ok(Some(_)) = self.beliefs.take() {}
+        while let Ok(Some(_)) = self.symbolic.take() {}
+        while let Ok(Some(_)) = self.failure_modes.take() {}
+    }
+
+    /// The first belief after `actions` robot actions that the protocol decides on, judged by
+    /// the monitor (when `judge`) and, on a failure, the classifier, with the job's model. The
+    /// arm holds its target while they come.
+    fn judged(&mut self, actions: u32, job: &Job, judge: bool) -> Result<Judged, Halt> {
+        let after = self.robot.now_ns();
+        let needed = if self.protocol {
+            4u64.saturating_pow(actions).min(self.max_observations)
+        } else {
+            1
+        };
+        let sha = job.model.as_ref().map(|m| m.info.sha256.as_str());
+        let deadline = Instant::now() + self.timeout;
+        let mut belief: Option<Belief> = None;
+        let mut symbolic: Option<SymbolicState> = None;
+        let mut waiting = "belief";
+        while Instant::now() < deadline {
+            if job.stop.load(Ordering::Relaxed) {
+                return Err(Halt::Canceled);
+            }
+            while belief.is_none()
+                && let Ok(Some((b, _))) = self.beliefs.take()
+            {
+                if b.actions == actions
+                    && u64::from(b.observations) >= needed
+                    && b.header.stamp.to_nanos() >= after
+                {
+                    if let Err(why) = crate::monitor::finite_state(&b.state) {
+                        return Err(Halt::Failed(format!("belief refused: {why}")));
+                    }
+                    if !judge {
+                        return Ok(Judged {
+                            belief: b,
+                            symbolic: None,
+                            mode: None,
+                        });
+                    }
+                    belief = Some(b);
+                    waiting = "symbolic state";
+                }
+            }
+            if let Some(b) = &belief {
+                let stamp = b.header.stamp.to_nanos();
+                while symbolic.is_none()
+                    && let Ok(Some((s, _))) = self.symbolic.take()
+                {
+                    if s.header.stamp.to_nanos() == stamp && Some(s.model_sha256.as_str()) == sha {
+                        if !s.failure {
+                            return Ok(Judged {
+                                belief: b.clone(),
+                                symbolic: Some(s),
+                                mode: None,
+                            });
+                        }
+                        symbolic = Some(s);
+                        waiting = "failure mode";
+                    }
+                }
+                if symbolic.is_some() {
+                    while let Ok(Some((m, _))) = self.failure_modes.take() {
+                        if m.header.stamp.to_nanos() == stamp
+                            && Some(m.model_sha256.as_str()) == sha
+                        {
+                            return Ok(Judged {
+                                belief: b.clone(),
+                                symbolic,
+                                mode: Some(m),
+                            });
+                        }
+                    }
+                }
+            }
+            Stoppable {
+                robot: &mut self.robot,
+                stop: &job.stop,
+            }
+            .advance(HOLD_STEP)?;
+        }
+        let from = match waiting {
+            "belief" => "reskill_state_estimator",
+            "symbolic state" => "reskill_precondition_monitor (with the same model)",
+            _ => "reskill_failure_classifier (with the same model)",
+        };
+        Err(Halt::Failed(format!(
+            "no {waiting} after {actions} actions within {:?}: is {from} running?",
+            self.timeout
+        )))
+    }
+}
+
+/// The arm as the skills see it, stopping where it is when the goal is canceled.
+struct Stoppable<'a> {
+    robot: &'a mut FrankaRobot,
+    stop: &'a AtomicBool,
+}
+
+impl Robot for Stoppable<'_> {
+    type Error = RobotError;
+
+    fn tcp_pose(&self) -> nalgebra::Isometry3<f64> {
+        self.robot.tcp_pose()
+    }
+
+    fn joints(&self) -> Joints {
+        self.robot.joints()
+    }
+
+    fn gripper_width(&self) -> f64 {
+        self.robot.gripper_width()
+    }
+
+    fn set_tcp_target(&mut self, target: nalgebra::Isometry3<f64>) {
+        if !self.stop.load(Ordering::Relaxed) {
+            self.robot.set_tcp_target(target);
+        }
+    }
+
+    fn gripper_move(&mut self, width: f64, speed: f64) {
+        if !self.stop.load(Ordering::Relaxed) {
+            self.robot.gripper_move(width, speed);
+        }
+    }
+
+    fn gripper_grasp(&mut self, width: f64, speed: f64, force: f64) {
+        if !self.stop.load(Ordering::Relaxed) {
+            self.robot.gripper_grasp(width, speed, force);
+        }
+    }
+
+    fn advance(&mut self, duration: f64) -> Result<(), RobotError> {
+        if self.stop.load(Ordering::Relaxed) {
+            return Err(RobotError::Stopped);
+        }
+        self.robot.advance(duration)
+    }
+
+    fn time(&self) -> f64 {
+        self.robot.time()
+    }
+}

@@ -1,0 +1,367 @@
+//! The training loop: chain preconditions, discover failures, cluster them into failure modes,
+//! then spend the budget of REPS queries one at a time on the recovery the allocator picks. After
+//! every query the whole training state is checkpointed, so a run killed at any point and
+//! resumed ends with the same model as an uninterrupted one.
+
+use crate::method::allocate::{AllocationState, RecoveryId};
+use crate::method::cluster::FailureModes;
+use crate::method::discovery::{self};
+use crate::method::gaussian::{DensityError, Gaussian};
+use crate::method::graph::{GraphError, SkillGraph};
+use crate::method::precondition::{self};
+use crate::method::recovery::{self, RecoveryDatum, RecoveryPolicy};
+use crate::method::reps::{self, RepsError, Rollout};
+use crate::robot::episode::episode_rng;
+use crate::robot::sim::{Sim, SimError};
+use crate::robot::skills::RECOVERY_DIM;
+use crate::robot::task::Task;
+use nalgebra::{DMatrix, DVector};
+use rand::Rng;
+use rayon::prelude::*;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+pub mod checkpoint;
+mod config;
+mod state;
+
+use checkpoint::{Model, ModelError};
+pub use config::{
+    AllocationConfig, AllocatorName, EvaluationConfig, GraphConfig, RecoveryConfig, TrainConfig,
+};
+pub use state::{RoundLog, TrainingState};
+
+/// Stream offset that keeps training's random streams apart from discovery's and chaining's.
+const QUERY_STREAM: u64 = 0x7261_696e_0000_0000;
+
+/// Errors of training.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("simulator: {0}")]
+    Sim(#[from] SimError),
+    #[error(transparent)]
+    Replay(#[from] discovery::ReplayError),
+    #[error("density: {0}")]
+    Density(#[from] DensityError),
+    #[error(transparent)]
+    Chain(#[from] precondition::ChainError),
+    #[error("REPS: {0}")]
+    Reps(#[from] RepsError),
+    #[error("skill graph: {0}")]
+    Graph(#[from] GraphError),
+    #[error("allocation: {0}")]
+    Allocate(#[from] crate::method::allocate::AllocateError),
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error(
+        "discovery found {0} failures; clustering needs at least 2 (run more discovery episodes)"
+    )]
+    TooFewFailures(usize),
+    #[error(
+        "stopped after {queries} queries; {} keeps them (resume to continue)",
+        checkpoint.display()
+    )]
+    Stopped { queries: usize, checkpoint: PathBuf },
+    #[error("{0}")]
+    Resume(String),
+}
+
+/// Chains preconditions, discovers and clusters failures and sets up the graph.
+pub fn prepare(task: &Task, cfg: &TrainConfig) -> Result<TrainingState, TrainError> {
+    let mut rng = episode_rng(cfg.seed, u64::MAX);
+    let chain = precondition::chain(
+        task,
+        &cfg.chaining,
+        cfg.seed ^ 0x6368_6169_6e00_0000,
+        &mut rng,
+    )?;
+    let discovery = discovery::discover(task, &chain, &cfg.discovery, cfg.sigma, cfg.seed)?;
+    if discovery.failures.len() < 2 {
+        return Err(TrainError::TooFewFailures(discovery.failures.len()));
+    }
+    let states: Vec<_> = discovery.failures.iter().map(|f| f.state).collect();
+    let failure_modes = FailureModes::fit(&states, &cfg.clustering, &mut rng)?;
+    let labels: Vec<usize> = states.iter().map(|s| failure_modes.classify(s)).collect();
+    let k = task.skills.nominal.len();
+    let m = failure_modes.len();
+    let targets = chain.preconditions.len();
+    let mut failure_given_nominal = vec![vec![0.0; m]; k];
+    let mut sizes = vec![0.0; m];
+    for (f, &l) in discovery.failures.iter().zip(&labels) {
+        failure_given_nominal[f.after_skill][l] += 1.0;
+        sizes[l] += 1.0;
+    }
+    for row in &mut failure_given_nominal {
+        let total: f64 = row.iter().sum();
+        if total > 0.0 {
+            row.iter_mut().for_each(|p| *p /= total);
+        }
+    }
+    let nominal_success = (0..k)
+        .map(|i| {
+            if discovery.attempts[i] == 0 {
+                0.0
+            } else {
+                discovery.successes[i] as f64 / discovery.attempts[i] as f64
+            }
+        })
+        .collect();
+    let graph = SkillGraph {
+        nominal_success,
+        failure_given_nominal,
+        recovery_success: vec![vec![Some(0.0); targets]; m],
+        failure_sizes: sizes,
+        step_cost: cfg.graph.step_cost,
+        fail_cost: cfg.graph.fail_cost,
+    };
+    graph.validate()?;
+    let ids: Vec<RecoveryId> = (0..m)
+        .flat_map(|i| (0..targets).map(move |j| (i, j)))
+        .collect();
+    let recoveries = ids
+        .iter()
+        .map(|&(i, j)| RecoveryPolicy::new(i, j))
+        .collect();
+    let allocation = AllocationState::new(&ids, &vec![0.0; ids.len()])?;
+    let initial_vof = graph.value_of_failures()?;
+    Ok(TrainingState {
+        config: cfg.clone(),
+        chain,
+        discovery,
+        failure_modes,
+        labels,
+        recoveries,
+        graph,
+        allocation,
+        initial_vof,
+        log: vec![],
+    })
+}
+
+/// The end state of recovery `theta` from `start`, its REPS return and whether it reached the
+/// target: R = 0.1 log f_{D+_j}(s') + 10 rho_j(s').
+fn rollout(
+    task: &Task,
+    state: &TrainingState,
+    start: &Sim,
+    target: usize,
+    theta: &[f64; RECOVERY_DIM],
+) -> Rollout {
+    let mut sim = start.clone();
+    let Ok(()) = task.run_recovery(&mut sim, theta);
+    let end = sim.world_state();
+    let rho = &state.chain.preconditions[target];
+    let goal = target + 1 == state.targets();
+    let p = rho.probability(&end);
+    let ret = 0.1 * rho.log_density(&end).max(-1000.0) + 10.0 * p;
+    if !ret.is_finite() {
+        // A state the densities cannot score (a simulation blow-up) is a failed rollout.
+        return Rollout {
+            ret: -100.0,
+            success: false,
+        };
+    }
+    let success = if goal {
+        task.door_open(&sim)
+    } else {
+        p >= precondition::HOLDS_AT
+    };
+    Rollout { ret, success }
+}
+
+/// A random failure of mode `m`, replayed.
+fn sample_failure<R: Rng + ?Sized>(
+    task: &Task,
+    state: &TrainingState,
+    m: usize,
+    rng: &mut R,
+) -> Result<Option<Sim>, TrainError> {
+    let members = state.members(m);
+    if members.is_empty() {
+        return Ok(None);
+    }
+    let f = &state.discovery.failures[members[rng.random_range(0..members.len())]];
+    let c = &state.config;
+    Ok(Some(discovery::replay(
+        task,
+        &state.chain,
+        &c.discovery,
+        c.sigma,
+        c.seed,
+        f,
+    )?))
+}
+
+/// Validated success of pi_mj from `n` failures of mode m drawn at random (with replacement).
+fn validate_recovery<R: Rng + ?Sized>(
+    task: &Task,
+    state: &TrainingState,
+    r: RecoveryId,
+    rng: &mut R,
+) -> Result<f64, TrainError> {
+    let policy = state.recovery(r);
+    let n = state.config.recovery.validation_rollouts;
+    let members = state.members(r.0);
+    if members.is_empty() || policy.data.is_empty() {
+        return Ok(0.0);
+    }
+    let picks: Vec<usize> = (0..n)
+        .map(|_| members[rng.random_range(0..members.len())])
+        .collect();
+    let c = &state.config;
+    let wins: Vec<bool> = picks
+        .par_iter()
+        .map(|&i| -> Result<bool, TrainError> {
+            let f = &state.discovery.failures[i];
+            let sim = discovery::replay(task, &state.chain, &c.discovery, c.sigma, c.seed, f)?;
+            let Some(theta) = policy.predict(
+                &sim.world_state(),
+                &state.failure_modes.standardizer,
+                c.recovery.neighbours,
+            ) else {
+                return Ok(false);
+            };
+            Ok(rollout(task, state, &sim, r.1, &theta).success)
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(wins.iter().filter(|&&w| w).count() as f64 / n as f64)
+}
+
+/// One allocation round: choose a recovery, run a REPS query on it, validate, update the graph.
+/// Returns None when every recovery is retired.
+pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundLog>, TrainError> {
+    let cfg = state.config.clone();
+    let query = state.allocation.queries();
+    let Some(choice) = cfg.allocation.allocator().choose(
+        &state.graph,
+        &state.allocation,
+        cfg.allocation.retire_at,
+    )?
+    else {
+        return Ok(None);
+    };
+    let r = choice.recovery;
+    let mut rng = episode_rng(cfg.seed ^ QUERY_STREAM, query as u64);
+    let vof_before = state.graph.value_of_failures()?;
+    let q_before = state.recovery(r).q;
+    let mut best_return = None;
+    let mut reps_success = None;
+    let mut rollouts = 0;
+    if let Some(start) = sample_failure(task, state, r.0, &mut rng)? {
+        let s = start.world_state();
+        let policy = state.recovery(r);
+        let mean = policy
+            .predict(
+                &s,
+                &state.failure_modes.standardizer,
+                cfg.recovery.neighbours,
+            )
+            .unwrap_or_else(|| recovery::initial_theta(&s, r.1));
+        let std = recovery::initial_std();
+        let cov = DMatrix::from_diagonal(&DVector::from_iterator(
+            std.len(),
+            std.iter().map(|x| x * x),
+        ));
+        let initial = Gaussian::new(recovery::to_vector(&mean), cov)?;
+        let st: &TrainingState = state;
+        let outcome = reps::optimize(&initial, &cfg.reps, &mut rng, |_, theta| {
+            rollout(task, st, &start, r.1, &recovery::from_vector(theta))
+        })?;
+        best_return = Some(outcome.best_return);
+        rollouts = outcome.rollouts_run;
+        reps_success = outcome.history.last().map(|h| h.success_rate);
+        if outcome.best_success {
+            let idx = state.index(r);
+            state.recoveries[idx].data.push(RecoveryDatum {
+                state: s,
+                theta: outcome.best.as_slice().to_vec(),
+            });
+        }
+    }
+    let q_new = validate_recovery(task, state, r, &mut rng)?;
+    let q = q_new.max(q_before);
+    let idx = state.index(r);
+    state.recoveries[idx].q = q;
+    state.graph.recovery_success[r.0][r.1] = Some(q);
+    let vof = state.graph.value_of_failures()?;
+    state.allocation.record(r, q, vof_before, vof)?;
+    let log = RoundLog {
+        query,
+        failure_mode: r.0,
+        target: r.1,
+        q_before,
+        q,
+        q_upper: choice.q_upper,
+        vof,
+        best_return,
+        reps_success,
+        rollouts,
+    };
+    state.log.push(log.clone());
+    Ok(Some(log))
+}
+
+/// Where the checkpoint of a model file lives.
+pub fn checkpoint_path(out: &Path) -> PathBuf {
+    let mut p = out.as_os_str().to_owned();
+    p.push(".ckpt");
+    PathBuf::from(p)
+}
+
+/// Trains to the budget, checkpointing after every query, and writes the model to `out`.
+/// With `resume`, continues from `out`'s checkpoint when there is one, or returns the finished
+/// model at `out` (either must have been made with the same configuration). `on_round` sees each
+/// round and its wall time, and may stop the run there: the checkpoint keeps every completed
+/// query, and the run ends with `TrainError::Stopped`.
+pub fn train(
+    task: &Task,
+    cfg: &TrainConfig,
+    out: &Path,
+    resume: bool,
+    on_round: &mut dyn FnMut(&RoundLog, f64) -> ControlFlow<()>,
+) -> Result<TrainingState, TrainError> {
+    let ckpt = checkpoint_path(out);
+    // Refused before any work is done: a model or checkpoint that could not be written.
+    checkpoint::writable(out)?;
+    checkpoint::writable(&ckpt)?;
+    // What `--resume` continues from must have been made with this configuration.
+    let resumable = |file: &Path, model: Model, what: &str| {
+        if model.state.config == *cfg {
+            Ok(model.state)
+        } else {
+            Err(TrainError::Resume(format!(
+                "{}: the {what} was made with a different training configuration",
+                file.display()
+            )))
+        }
+    };
+    if resume && !ckpt.exists() && out.exists() {
+        // Nothing left to resume: the run finished.
+        return resumable(out, Model::load_complete(out)?, "model");
+    }
+    let mut state = if resume && ckpt.exists() {
+        resumable(&ckpt, Model::load(&ckpt)?, "checkpoint")?
+    } else {
+        let state = prepare(task, cfg)?;
+        checkpoint::save_state(&state, false, &ckpt)?;
+        state
+    };
+    while state.allocation.queries() < cfg.allocation.budget {
+        let t0 = Instant::now();
+        let Some(log) = run_query(task, &mut state)? else {
+            break;
+        };
+        checkpoint::save_state(&state, false, &ckpt)?;
+        if on_round(&log, t0.elapsed().as_secs_f64()).is_break() {
+            return Err(TrainError::Stopped {
+                queries: state.allocation.queries(),
+                checkpoint: ckpt,
+            });
+        }
+    }
+    checkpoint::save_state(&state, true, out)?;
+    // The model is safely in place; the checkpoint has served its purpose.
+    let _ = std::fs::remove_file(&ckpt);
+    Ok(state)
+}

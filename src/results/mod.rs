@@ -1,0 +1,13 @@
+//! The evaluation and its results: each strategy's choice of skill (learned and the
+//! hand-engineered heuristics), the paper's evaluation protocol, paired statistics, the
+//! reports, open-loop rollouts, the simulator benchmark, and the watch that sees an episode
+//! step by step.
+
+pub mod bench;
+pub mod eval;
+pub mod heuristics;
+pub mod policy;
+pub mod report;
+pub mod rollout;
+pub mod stats;
+pub mod watch;
