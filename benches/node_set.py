@@ -22,7 +22,7 @@ from reskill_msgs.action import ExecuteTask
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = ROOT / "target" / "release"
-DOMAIN = "176"
+DOMAIN = "86"
 NODES = ["reskill_sim", "reskill_state_estimator", "reskill_precondition_monitor",
          "reskill_failure_classifier", "reskill_skill_executor", "reskill_recovery_trainer"]
 

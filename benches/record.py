@@ -25,7 +25,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = ROOT / "target" / "release"
 SECONDS = float(sys.argv[1]) if len(sys.argv) > 1 else 60.0
 
-env = dict(os.environ, ROS_DOMAIN_ID="175", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+env = dict(os.environ, ROS_DOMAIN_ID="85", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
            RUST_LOG="error")
 os.environ.update(env)
 nodes = [subprocess.Popen([str(BIN / "reskill_sim"), "--params", str(ROOT / "config/sim.yaml")],

@@ -22,7 +22,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "ros")
 from conftest import Sim, wait_for  # noqa: E402
 
 N = int(sys.argv[1]) if len(sys.argv) > 1 else 10_000
-DOMAIN = 177
+DOMAIN = 87
 os.environ.update(ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 sim = Sim(DOMAIN)
 rclpy.init()

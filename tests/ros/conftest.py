@@ -30,6 +30,24 @@ def wait_for(predicate, timeout=20.0, what="condition", spin=None):
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
+def child_of(parent, exe):
+    """The pid of the process `exe` that `parent` started (None if there is none): the node a
+    test's own launch runs, never another one on this machine."""
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                argv0 = f.read().split(b"\0")[0].decode()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == parent and os.path.basename(argv0) == exe:
+            return int(pid)
+    return None
+
+
 def die_with_parent():
     """In the child: be killed when the test process dies, so no process outlives its test."""
     PR_SET_PDEATHSIG = 1
@@ -66,9 +84,21 @@ class Sim:
         return self.proc.returncode
 
 
+# A ROS domain per test module, so modules can run side by side. All of them lie in 0-101, as
+# ROS 2 advises on Linux: a higher domain's well-known DDS ports fall in the kernel's ephemeral
+# port range (32768-60999), where any process's outgoing socket can take one, and a node whose
+# user-traffic port was taken is never seen by a Fast DDS peer (found holding such a port).
+# A test's second set of processes uses its module's domain + OTHER_DOMAIN.
+DOMAINS = {"test_agreement": 11, "test_bags": 12, "test_evaluation_bags": 13,
+           "test_executor": 14, "test_interfaces": 15, "test_learning_nodes": 16,
+           "test_path_inputs": 17, "test_sample_bags": 18, "test_sim": 19, "test_trainer": 20}
+OTHER_DOMAIN = 30
+
+
 def domain_for(module_name):
-    """A ROS domain per test module, apart from other users of this machine."""
-    return 100 + (sum(map(ord, module_name)) % 100)
+    name = module_name.rsplit(".", 1)[-1]
+    assert name in DOMAINS, f"{name}: give it a domain of its own in conftest.DOMAINS"
+    return DOMAINS[name]
 
 
 @pytest.fixture(scope="module")

@@ -29,7 +29,7 @@ from rcl_interfaces.msg import Log
 from reskill_msgs.msg import ModelInfo, SkillEvent
 from reskill_msgs.srv import LoadModel
 
-from conftest import BIN, ROOT, python, start, wait_for
+from conftest import BIN, DOMAINS, OTHER_DOMAIN, ROOT, child_of, python, start, wait_for
 
 TINY = str(ROOT / "tests" / "data" / "train-tiny.yaml")
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -234,13 +234,10 @@ while True:
     assert r.status == 4 and r.result.success, r.result.message
 
 
-def sim_pid():
-    out = subprocess.run(["pgrep", "-f", "-n", str(BIN / "reskill_sim")], capture_output=True,
-                         text=True)
-    return int(out.stdout.split()[0]) if out.stdout.strip() else None
+def test_the_sim_killed_mid_goal_aborts_it_and_is_restarted(rcl, launch, executor, work):
+    def sim_pid():
+        return child_of(launch.pid, "reskill_sim")
 
-
-def test_the_sim_killed_mid_goal_aborts_it_and_is_restarted(rcl, executor, work):
     feedback = []
     h = send(rcl, executor, task("open-loop", episode=4), lambda m: feedback.append(m.feedback))
     wait_for(lambda: feedback, 30, "the first skill", spin=rcl)
@@ -421,14 +418,11 @@ def test_a_goal_with_a_bag_records_its_episode_with_the_facts(rcl, executor, wor
     assert bag.stat().st_size == size
 
 
-def trainer_pid():
-    out = subprocess.run(["pgrep", "-f", "-n", str(BIN / "reskill_recovery_trainer")],
-                         capture_output=True, text=True)
-    return int(out.stdout.split()[0]) if out.stdout.strip() else None
-
-
 def test_the_trainer_killed_mid_training_is_restarted_and_resume_ends_with_the_same_model(
         rcl, launch, work):
+    def trainer_pid():
+        return child_of(launch.pid, "reskill_recovery_trainer")
+
     straight = work / "straight.json"
     subprocess.run([str(BIN / "reskill"), "train", "--config", TINY, "--budget", "4", "--json",
                     "--out", str(straight)], check=True, capture_output=True, timeout=600)
@@ -467,7 +461,7 @@ def test_launch_refuses_bad_input_naming_it(ros_domain, args, needle):
 
 
 # A second set, for the evaluation job, on a domain of its own.
-EVALUATION_DOMAIN = 196
+EVALUATION_DOMAIN = DOMAINS["test_executor"] + OTHER_DOMAIN
 
 
 def test_an_evaluation_through_the_nodes_records_every_episode(work):

@@ -15,7 +15,7 @@ from rcl_interfaces.srv import SetParameters
 from reskill_msgs.msg import Belief, FailureMode, ModelInfo, SkillEvent, SymbolicState
 from reskill_msgs.srv import ClassifyFailure
 
-from conftest import BIN, ROOT, Sim, start, wait_for
+from conftest import BIN, OTHER_DOMAIN, ROOT, Sim, start, wait_for
 
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -276,7 +276,7 @@ def test_nodes_without_a_model_start_and_say_so(rcl, rosout, nodes, ros_domain, 
     ("reskill_precondition_monitor", "model:=/nonexistent/model.json", "cannot read"),
 ])
 def test_bad_parameters_are_refused_at_start(ros_domain, work, exe, arg, expected):
-    n = Node(ros_domain + 50, work, exe, "--ros-args", "-p", arg)
+    n = Node(ros_domain + OTHER_DOMAIN, work, exe, "--ros-args", "-p", arg)
     assert n.proc.wait(timeout=20) == 2
     err = n.stderr()
     assert expected in err and "panicked" not in err, err

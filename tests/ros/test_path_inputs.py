@@ -20,7 +20,7 @@ from reskill_msgs.action import ExecuteTask, TrainRecoveries
 from reskill_msgs.msg import ModelInfo
 from reskill_msgs.srv import ClassifyFailure, LoadModel
 
-from conftest import BIN, ROOT, start, wait_for
+from conftest import BIN, ROOT, child_of, start, wait_for
 
 MODEL = ROOT / "bags" / "model.json"
 BAG = ROOT / "bags" / "success.mcap"
@@ -102,23 +102,6 @@ def rosout(rcl):
     rcl.destroy_subscription(sub)
 
 
-def child(launch, exe):
-    """The pid of the node `exe` that this module's own launch started."""
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                argv0 = f.read().split(b"\0")[0].decode()
-        except (OSError, IndexError, ValueError):
-            continue
-        if ppid == launch.pid and os.path.basename(argv0) == exe:
-            return int(pid)
-    raise AssertionError(f"{exe} is not a child of this launch")
-
-
 def rss_kb(pid):
     with open(f"/proc/{pid}/status") as f:
         return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
@@ -128,12 +111,20 @@ class Memory:
     """The resident memory of a node, compared before and after."""
 
     def __init__(self, launch, exe):
-        self.exe, self.pid = exe, child(launch, exe)
+        self.exe, self.pid = exe, child_of(launch.pid, exe)
+        assert self.pid, f"{exe} is not a child of this launch"
         self.before = rss_kb(self.pid)
 
     def unchanged(self):
         grew = rss_kb(self.pid) - self.before
         assert grew < RSS_SLACK_KB, f"{self.exe} grew by {grew} kB"
+
+
+def warm(rcl, future, what):
+    """The first call of a new client waits for the server to match its reply path (seconds,
+    not the request's own time): made untimed before the timed calls."""
+    wait_for(future.done, 20, what, spin=rcl)
+    return future.result()
 
 
 def timed(rcl, future, what):
@@ -148,6 +139,7 @@ def still_serving(rcl, node):
     """The node's parameter service answers."""
     client = rcl.create_client(ListParameters, f"/{node}/list_parameters")
     assert client.wait_for_service(timeout_sec=20), f"/{node}/list_parameters"
+    warm(rcl, client.call_async(ListParameters.Request()), f"{node}'s parameters")
     r = timed(rcl, client.call_async(ListParameters.Request()), f"{node}'s parameters")
     assert "use_sim_time" in r.result.names
     rcl.destroy_client(client)
@@ -157,6 +149,7 @@ def test_load_model_refuses_each_kind_at_once(rcl, launch, work, bad):
     mem = Memory(launch, "reskill_recovery_trainer")
     load = rcl.create_client(LoadModel, "/reskill/load_model")
     assert load.wait_for_service(timeout_sec=20)
+    warm(rcl, load.call_async(LoadModel.Request(path=str(MODEL))), "LoadModel")
     for path, reason in read_cases(work, bad, "model"):
         a = timed(rcl, load.call_async(LoadModel.Request(path=path)), f"LoadModel {path}")
         assert not a.success and path in a.message and reason in a.message, a.message
@@ -168,34 +161,37 @@ def test_load_model_refuses_each_kind_at_once(rcl, launch, work, bad):
     rcl.destroy_client(load)
 
 
-def train(rcl, client, goal):
+def end_of(rcl, client, goal):
+    """The result of `goal`, and how long it took from sending it."""
     assert client.wait_for_server(timeout_sec=20)
     t0 = time.monotonic()
     sent = client.send_goal_async(goal)
     wait_for(sent.done, 20, "goal response", spin=rcl)
     result = sent.result().get_result_async()
-    wait_for(result.done, 20, "training result", spin=rcl)
-    took = time.monotonic() - t0
-    assert took < PROMPT, f"the train goal took {took:.2f} s to end"
-    return result.result().result
+    wait_for(result.done, 20, "goal result", spin=rcl)
+    return result.result().result, time.monotonic() - t0
+
+
+def refused_goal(rcl, client, goal, path, reason):
+    r, took = end_of(rcl, client, goal)
+    assert took < PROMPT, f"the goal naming {path} took {took:.2f} s to end"
+    assert not r.success and path in r.message and reason in r.message, r.message
 
 
 def test_a_train_goals_profile_and_out_are_refused_at_once(rcl, launch, work, bad):
     mem = Memory(launch, "reskill_recovery_trainer")
     client = ActionClient(rcl, TrainRecoveries, "/reskill/train_recoveries")
+    end_of(rcl, client, TrainRecoveries.Goal(profile=TINY, seed=-1, out=""))  # warm-up
     for path, reason in read_cases(work, bad, "config"):
-        r = train(rcl, client, TrainRecoveries.Goal(profile=path, seed=-1,
-                                                     out=str(work / "m.json")))
-        assert not r.success and path in r.message and reason in r.message, r.message
+        refused_goal(rcl, client, TrainRecoveries.Goal(profile=path, seed=-1,
+                                                        out=str(work / "m.json")), path, reason)
     for kind, path in bad.items():
-        r = train(rcl, client, TrainRecoveries.Goal(profile=TINY, seed=-1, out=path))
-        written = KINDS[kind].replace("not a regular file", "not a regular file; only regular "
-                                      "files are written")
-        assert not r.success and path in r.message and written in r.message, r.message
+        refused_goal(rcl, client, TrainRecoveries.Goal(profile=TINY, seed=-1, out=path), path,
+                     KINDS[kind] + "; only regular files are written")
     # A resumed goal reads its finished model back: one over the cap is refused.
     huge = over(work, "model")
-    r = train(rcl, client, TrainRecoveries.Goal(profile=TINY, seed=-1, out=huge, resume=True))
-    assert not r.success and huge in r.message and CAPS["model"][1] in r.message, r.message
+    refused_goal(rcl, client, TrainRecoveries.Goal(profile=TINY, seed=-1, out=huge, resume=True),
+                 huge, CAPS["model"][1])
     assert os.path.getsize(huge) == CAPS["model"][0] + 1, "the file was written over"
     mem.unchanged()
     still_serving(rcl, "reskill_recovery_trainer")
@@ -229,6 +225,7 @@ def test_an_announced_model_is_refused_at_once_and_the_nodes_keep_theirs(
         m.unchanged()
     classify = rcl.create_client(ClassifyFailure, "/reskill/classify_failure")
     assert classify.wait_for_service(timeout_sec=20)
+    warm(rcl, classify.call_async(ClassifyFailure.Request(state=[0.0] * 18)), "classify")
     a = timed(rcl, classify.call_async(ClassifyFailure.Request(state=[0.0] * 18)), "classify")
     assert a.success and len(a.posterior) >= 1, a.message
     for node in nodes:
@@ -240,20 +237,14 @@ def test_an_announced_model_is_refused_at_once_and_the_nodes_keep_theirs(
 def test_an_execute_goals_bag_is_refused_at_once(rcl, launch, work, bad):
     mem = Memory(launch, "reskill_skill_executor")
     client = ActionClient(rcl, ExecuteTask, "/reskill/execute_task")
-    assert client.wait_for_server(timeout_sec=20)
+
+    def goal(bag):
+        return ExecuteTask.Goal(strategy="open-loop", reset=True, seed=7, bag=bag)
+    end_of(rcl, client, goal("relative.mcap"))  # warm-up
     cases = [(p, KINDS[k] + "; only regular files are written") for k, p in bad.items()]
     cases.append((over(work, "bag"), "exists already"))
     for path, reason in cases:
-        t0 = time.monotonic()
-        sent = client.send_goal_async(ExecuteTask.Goal(strategy="open-loop", reset=True, seed=7,
-                                                       bag=path))
-        wait_for(sent.done, 20, "goal response", spin=rcl)
-        result = sent.result().get_result_async()
-        wait_for(result.done, 20, "execute result", spin=rcl)
-        took = time.monotonic() - t0
-        assert took < PROMPT, f"the goal with bag {path} took {took:.2f} s to end"
-        r = result.result().result
-        assert not r.success and path in r.message and reason in r.message, r.message
+        refused_goal(rcl, client, goal(path), path, reason)
     assert os.path.getsize(over(work, "bag")) == CAPS["bag"][0] + 1
     mem.unchanged()
     still_serving(rcl, "reskill_skill_executor")

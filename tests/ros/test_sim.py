@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from conftest import ROOT, Sim, python, wait_for
+from conftest import OTHER_DOMAIN, ROOT, Sim, python, wait_for
 
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -283,7 +283,7 @@ def test_world_state_and_perception_decode(rcl, sim):
 def test_a_malformed_params_file_is_refused_naming_it(ros_domain, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("reskill_sim:\n  ros__parameters:\n    real_time_factor: fast\n")
-    s = Sim(ros_domain + 50, "--params", str(bad))
+    s = Sim(ros_domain + OTHER_DOMAIN, "--params", str(bad))
     code = s.proc.wait(timeout=20)
     err = s.proc.stderr.read()
     assert code == 2 and "real_time_factor" in err and "bad.yaml" in err, err
@@ -334,7 +334,7 @@ def test_a_client_vanishing_mid_goal_is_survived(rcl, sim, ros_domain):
     ("handle:=doorknob", "unknown handle `doorknob`"),
 ])
 def test_bad_parameters_stop_the_node_with_the_reason(ros_domain, override, needle):
-    s = Sim(ros_domain + 50, "--ros-args", "-p", override)
+    s = Sim(ros_domain + OTHER_DOMAIN, "--ros-args", "-p", override)
     code = s.proc.wait(timeout=20)
     err = s.proc.stderr.read()
     assert code == 2 and needle in err, err
