@@ -13,11 +13,13 @@ reskill_state_estimator:
     rate: 0.0                      # beliefs per second of robot time; 0: one per joint state
     reorder_window: 0.005          # how long (s) an instant's inputs are waited for once a later
                                    # joint state came: DDS may deliver topics out of publish order
-    door_prior_sigma: 1.0          # spread of the handle and hinge angles without door sensing (rad)
-    # Door sensing for the handle and hinge angles. The sim's ground truth stands in for a hinge
-    # encoder and a handle tracker (the in-process belief uses the true angles); a real Panda
-    # has neither: set "" and the angles are 0 with door_prior_sigma's spread.
-    door_state_topic: /reskill/sim/world_state
+    scene: ""                      # the scene's door model (file; empty: config/scene.yaml) ...
+    handle: ""                     # ... and its handle (empty: the scene's default)
+    # Door sensing, for a cell with a hinge encoder and a handle tracker: a WorldState topic whose
+    # handle and hinge angles the belief takes. Empty (a Panda's cell): the angles are tracked
+    # from the arm's kinematics while it holds the handle, the handle detector and the door's
+    # behaviour. The sim's ground truth /reskill/sim/world_state can stand in for door sensing.
+    door_state_topic: ""
     joint_states_topic: /franka/joint_states
     current_pose_topic: /franka_robot_state_broadcaster/current_pose
     gripper_joint_states_topic: /franka_gripper/joint_states

@@ -456,3 +456,58 @@ fn strategies_are_paired_by_episode() {
         }
     }
 }
+
+/// An untrained recovery is no choice: the learned policy takes the next best, and stops naming
+/// the failure mode and the untrained recoveries when none is left, never a dead end.
+#[test]
+fn an_untrained_recovery_is_never_chosen() {
+    use reskill::results::policy::{Choice, Policy, Strategy};
+    use reskill::robot::world::{self, WorldState};
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bags/model.json");
+    let mut state = Model::load(&file).unwrap().state;
+    let values = state.graph.value_iteration().unwrap();
+    let (m, best) = values
+        .best_recovery
+        .iter()
+        .enumerate()
+        .find_map(|(m, j)| j.map(|j| (m, j)))
+        .expect("the sample model recovers from some failure mode");
+    let mut failure = WorldState([0.0; world::DIM]);
+    failure.0[world::TCP..world::TCP + 3].copy_from_slice(&[0.5, 0.0, 0.8]);
+    failure.0[world::HANDLE..world::HANDLE + 3].copy_from_slice(&[0.6, 0.0, 0.8]);
+    let choose = |state: &reskill::method::train::TrainingState| {
+        let mut policy = Policy::new(Strategy::Learned, Some((state, &values)), 3).unwrap();
+        assert!(matches!(
+            policy.next(&failure, Some(0), || m).unwrap(),
+            Choice::Nominal(0)
+        ));
+        policy.next(&failure, None, || m).unwrap()
+    };
+    assert!(
+        matches!(choose(&state), Choice::Recovery { target, .. } if target == best),
+        "trained, the best recovery is chosen"
+    );
+    let untrain = |state: &mut reskill::method::train::TrainingState, j: usize| {
+        for r in &mut state.recoveries {
+            if (r.failure_mode, r.target) == (m, j) {
+                r.data.clear();
+            }
+        }
+    };
+    untrain(&mut state, best);
+    // The sample model has other recoveries from the mode: the next best is taken.
+    match choose(&state) {
+        Choice::Recovery { target, .. } => assert_ne!(target, best),
+        c => panic!("{c:?}"),
+    }
+    for j in 0..=state.chain.preconditions.len() {
+        untrain(&mut state, j);
+    }
+    match choose(&state) {
+        Choice::Stop(why) => assert!(
+            why.contains(&format!("failure mode {m} ")) && why.contains("untrained"),
+            "{why}"
+        ),
+        c => panic!("{c:?}"),
+    }
+}

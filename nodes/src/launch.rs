@@ -6,6 +6,7 @@
 //! the trainer's action, then run the evaluation episodes of every strategy through the
 //! executor's action, and compare them with the same model evaluated in-process.
 
+use crate::judge::Judge;
 use crate::ros;
 use crate::ros::model_watch;
 use crate::ros::process::NodeProcess;
@@ -347,6 +348,9 @@ pub fn train(
 pub struct Compared {
     pub strategy: Strategy,
     pub nodes: Vec<ExecuteTaskResult>,
+    /// Whether each episode through the nodes really opened the door (the judge's ground truth;
+    /// the result's `success` is what the executor believed).
+    pub opened: Vec<bool>,
     pub in_process: Vec<Outcome>,
 }
 
@@ -355,11 +359,22 @@ impl Compared {
         successes as f64 / n.max(1) as f64
     }
 
+    /// The true success rate through the nodes.
     pub fn nodes_rate(&self) -> f64 {
         Self::rate(
-            self.nodes.iter().filter(|r| r.success).count(),
-            self.nodes.len(),
+            self.opened.iter().filter(|&&o| o).count(),
+            self.opened.len(),
         )
+    }
+
+    /// How the executor's belief about each episode's end matched the truth: (believed open,
+    /// opened) counted as [[open and open, open but shut], [shut but open, shut and shut]].
+    pub fn confusion(&self) -> [[usize; 2]; 2] {
+        let mut c = [[0; 2]; 2];
+        for (r, &opened) in self.nodes.iter().zip(&self.opened) {
+            c[usize::from(!r.success)][usize::from(!opened)] += 1;
+        }
+        c
     }
 
     pub fn in_process_rate(&self) -> f64 {
@@ -421,10 +436,12 @@ pub fn evaluate(
     };
     let values = state.graph.value_iteration()?;
     let client = set.client::<ExecuteTask>("/reskill/execute_task")?;
+    let mut judge = Judge::new(&mut set.node)?;
     let mut out = Vec::new();
     for strategy in Strategy::ALL {
         let started = Instant::now();
         let mut nodes = Vec::new();
+        let mut opened = Vec::new();
         for seed in 0..seeds as u64 {
             for i in 0..episodes as u64 {
                 let goal = ExecuteTaskGoal {
@@ -442,6 +459,7 @@ pub fn evaluate(
                 };
                 // The executor follows /reskill/model: wait until it runs with this model.
                 let result = loop {
+                    judge.clear();
                     let (status, r) =
                         call::<ExecuteTask>(set, &client, goal.clone(), stop, |_| {})?;
                     anyhow::ensure!(
@@ -459,6 +477,7 @@ pub fn evaluate(
                     }
                     std::thread::sleep(Duration::from_millis(200));
                 };
+                opened.push(judge.door_open(Duration::from_secs(20))?);
                 nodes.push(result);
             }
         }
@@ -469,6 +488,7 @@ pub fn evaluate(
         let c = Compared {
             strategy,
             nodes,
+            opened,
             in_process,
         };
         println!(
@@ -486,6 +506,7 @@ pub fn evaluate(
 }
 
 /// `evaluate`'s comparisons as JSON: per strategy, the episodes, both success rates and costs,
+/// what the executor believed against what the judge saw,
 /// the standard error of their difference and whether it is within sampling error.
 pub fn json(compared: &[Compared]) -> serde_json::Value {
     let mean = |x: &mut dyn Iterator<Item = f64>, n: usize| x.sum::<f64>() / n.max(1) as f64;
@@ -493,10 +514,18 @@ pub fn json(compared: &[Compared]) -> serde_json::Value {
         compared
             .iter()
             .map(|c| {
+                let [[oo, os], [so, ss]] = c.confusion();
                 serde_json::json!({
                     "strategy": c.strategy.name(),
                     "episodes": c.nodes.len(),
                     "nodes_success": c.nodes_rate(),
+                    "nodes_believed_success": Compared::rate(oo + os, c.nodes.len()),
+                    "believed_vs_true": {
+                        "believed_open_and_open": oo,
+                        "believed_open_but_shut": os,
+                        "believed_shut_but_open": so,
+                        "believed_shut_and_shut": ss,
+                    },
                     "in_process_success": c.in_process_rate(),
                     "standard_error": c.standard_error(),
                     "within_sampling_error": c.agrees(),
@@ -528,6 +557,24 @@ pub fn table(compared: &[Compared]) -> String {
             if c.agrees() { "yes" } else { "no" },
             cost,
             cost_in
+        );
+    }
+    s
+}
+
+/// What the executor believed at each episode's end through the nodes against the truth, in
+/// Markdown.
+pub fn confusion_table(compared: &[Compared]) -> String {
+    let mut s = String::from(
+        "| strategy | believed open, opened | believed open, shut | believed shut, opened | believed shut, shut | believed success | true success |\n|---|---|---|---|---|---|---|\n",
+    );
+    for c in compared {
+        let [[oo, os], [so, ss]] = c.confusion();
+        s += &format!(
+            "| {} | {oo} | {os} | {so} | {ss} | {:.1} % | {:.1} % |\n",
+            c.strategy.name(),
+            100.0 * Compared::rate(oo + os, c.nodes.len()),
+            100.0 * c.nodes_rate(),
         );
     }
     s

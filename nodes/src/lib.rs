@@ -10,6 +10,7 @@ pub mod classifier;
 pub mod estimator;
 pub mod executor;
 pub mod franka;
+pub mod judge;
 pub mod launch;
 pub mod monitor;
 pub mod ros;

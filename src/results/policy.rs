@@ -310,36 +310,56 @@ impl<'a> Policy<'a> {
         if let Some((rm, rj)) = recovered {
             plan.recovery_failed(rm, rj)?;
         }
-        let target = match self.strategy {
-            Strategy::NoRecovery | Strategy::OpenLoop => {
-                return Ok(Choice::Stop("no-recovery stops at a failure".into()));
+        // An untrained recovery (no data to generalise from) is no choice: the graph is planned
+        // again without it, so the goal goes on with the next best or stops saying what was tried.
+        let mut untrained = Vec::new();
+        loop {
+            let target = match self.strategy {
+                Strategy::NoRecovery | Strategy::OpenLoop => {
+                    return Ok(Choice::Stop("no-recovery stops at a failure".into()));
+                }
+                Strategy::Retry => return Ok(Choice::Retry(failed)),
+                Strategy::RecoverToPrev => return Ok(Choice::RecoverToPrev(failed)),
+                Strategy::RecoverToStart => return Ok(Choice::RecoverToStart),
+                Strategy::LearnedToPrev => Some(failed),
+                Strategy::LearnedToStart => Some(0),
+                Strategy::Learned => plan.best_recovery(m),
             }
-            Strategy::Retry => return Ok(Choice::Retry(failed)),
-            Strategy::RecoverToPrev => return Ok(Choice::RecoverToPrev(failed)),
-            Strategy::RecoverToStart => return Ok(Choice::RecoverToStart),
-            Strategy::LearnedToPrev => Some(failed),
-            Strategy::LearnedToStart => Some(0),
-            Strategy::Learned => plan.best_recovery(m),
-        };
-        let Some(target) = target else {
-            return Ok(Choice::Stop(format!(
-                "no recovery from failure mode {m} is left to try"
-            )));
-        };
-        Ok(
-            match model.recovery((m, target)).predict(
+            .filter(|j| !untrained.contains(j));
+            let Some(target) = target else {
+                let why = if untrained.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        " (untrained: {})",
+                        untrained
+                            .iter()
+                            .map(|j| format!("({m}, {j})"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )
+                };
+                return Ok(Choice::Stop(format!(
+                    "no recovery from failure mode {m} is left to try{why}"
+                )));
+            };
+            let recovery = model.recovery((m, target));
+            if let Some(theta) = recovery.predict(
                 state,
                 &model.failure_modes.standardizer,
                 model.config.recovery.neighbours,
             ) {
-                Some(theta) => Choice::Recovery {
+                return Ok(Choice::Recovery {
                     mode: m,
                     target,
                     theta,
-                },
-                None => Choice::Stop(format!("recovery ({m}, {target}) has no training data")),
-            },
-        )
+                });
+            }
+            untrained.push(target);
+            if self.strategy == Strategy::Learned {
+                plan.recovery_failed(m, target)?;
+            }
+        }
     }
 }
 

@@ -199,7 +199,7 @@ impl SkillSet {
         };
         let frame = crate::robot::perception::handle_frame(
             &placement.frame(),
-            &crate::robot::sim::door::grasp_point(&placement.frame(), handle),
+            &crate::robot::door::grasp_point(&placement.frame(), handle),
         );
         let mut q = scene.start_joints;
         for skill in &self.nominal {

@@ -3,11 +3,11 @@
 //! run a learned recovery or one of the paper's hand-engineered ones).
 
 use crate::config::{HandleVariant, SceneConfig};
+use crate::robot::door::grasp_point_in_door;
 use crate::robot::episode::sample_placement;
 use crate::robot::hardware::Robot;
 use crate::robot::kinematics;
 use crate::robot::perception::{SimulatedEstimator, handle_frame};
-use crate::robot::sim::door::grasp_point_in_door;
 use crate::robot::sim::{DoorPlacement, Sim, SimError};
 use crate::robot::skills::{self, RECOVERY_DIM, Skill, SkillSet};
 use crate::robot::world::{self, WorldState};

@@ -26,13 +26,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from geometry_msgs.msg import PoseStamped
 from reskill_msgs.action import ExecuteTask, TrainRecoveries
 from rcl_interfaces.msg import Log
-from reskill_msgs.msg import ModelInfo, SkillEvent
+from reskill_msgs.msg import Belief, ModelInfo, SkillEvent, WorldState
 from reskill_msgs.srv import LoadModel
 
 from conftest import BIN, DOMAINS, OTHER_DOMAIN, ROOT, child_of, python, start, wait_for
 
 TINY = str(ROOT / "tests" / "data" / "train-tiny.yaml")
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 NOMINAL = ["ReachAndGraspHandle", "RotateHandle", "PullHandle"]
@@ -142,8 +143,10 @@ def test_without_a_model_open_loop_runs_and_the_rest_is_refused(rcl, executor):
 
 
 def test_an_exact_estimate_opens_the_door_naming_each_skill(rcl, executor):
-    events = []
+    events, beliefs, truths = [], [], []
     sub = rcl.create_subscription(SkillEvent, "/reskill/skill_events", events.append, RELIABLE)
+    tracked = rcl.create_subscription(Belief, "/reskill/belief", beliefs.append, DEEP)
+    truth = rcl.create_subscription(WorldState, "/reskill/sim/world_state", truths.append, DEEP)
     time.sleep(1.0)
     feedback = []
     r = result_of(rcl, send(rcl, executor, task("open-loop"),
@@ -161,7 +164,17 @@ def test_an_exact_estimate_opens_the_door_naming_each_skill(rcl, executor):
     assert framed[1:-1] == [("nominal", s, b) for s in NOMINAL for b in (True, False)]
     stamps = [e.header.stamp.sec + 1e-9 * e.header.stamp.nanosec for e in events]
     assert stamps == sorted(stamps)
-    rcl.destroy_subscription(sub)
+    # No door sensing (config/nodes.yaml): the estimator tracked the door from the arm. Where it
+    # believed the door open, the sim's truth at the same instant agrees to 0.1 rad.
+    end = events[-1].header.stamp
+    wait_for(lambda: any(w.header.stamp == end for w in truths), 10, "the end's truth", spin=rcl)
+    by_stamp = {(w.header.stamp.sec, w.header.stamp.nanosec): w.state for w in truths}
+    last = [b for b in beliefs if (b.header.stamp.sec, b.header.stamp.nanosec) in by_stamp][-1]
+    hinge = by_stamp[(last.header.stamp.sec, last.header.stamp.nanosec)][15]
+    assert last.state[15] >= 0.3 and abs(last.state[15] - hinge) < 0.1, (last.state[15], hinge)
+    assert 0 < last.variance[15] < 0.01, last.variance[15]
+    for s in (sub, tracked, truth):
+        rcl.destroy_subscription(s)
 
 
 @pytest.mark.parametrize("goal, needle", [

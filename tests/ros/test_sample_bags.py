@@ -135,7 +135,7 @@ def test_a_cut_off_or_corrupt_bag_replays_what_it_has_and_other_files_are_refuse
     r = replay(cut, "--params", str(ROOT / "config" / "evaluation.yaml"))
     assert r.returncode == 0, r.stderr
     part = json.loads(r.stdout)
-    assert 0 < part["beliefs"] < 2202 and part["beliefs_identical"] == part["beliefs_compared"]
+    assert 0 < part["beliefs"] < 2177 and part["beliefs_identical"] == part["beliefs_compared"]
     corrupt = tmp_path / "corrupt.mcap"
     corrupt.write_bytes(whole[:300_000] + bytes(5_000) + whole[305_000:])
     r = replay(corrupt)

@@ -243,7 +243,7 @@ pub fn replay(bag: &Bag, model: &Loaded, estimator: Option<&Values>) -> anyhow::
             "the bag has no /reskill/belief (reskill_msgs/msg/Belief) and replay is to judge the recorded beliefs; record them with `reskill record`"
         );
     }
-    let mut estimate = estimator.map(Estimator::new);
+    let mut estimate = estimator.map(Estimator::new).transpose()?;
     // What was recorded by stamp: beliefs, this model's symbolic states, the ground truth.
     let mut beliefs: BTreeMap<i64, &Belief> = BTreeMap::new();
     let mut symbolic: BTreeMap<i64, &SymbolicState> = BTreeMap::new();

@@ -42,6 +42,11 @@ struct Args {
     /// (STRATEGY-SEED-EPISODE.mcap, the episode's facts in its metadata).
     #[arg(long, requires = "evaluate")]
     bag: Option<PathBuf>,
+    /// The estimator takes the handle and hinge angles from the sim's ground truth (door
+    /// sensing, config/door-sensing.yaml) instead of tracking them from the arm and the handle
+    /// detector; to compare the two.
+    #[arg(long, conflicts_with = "no_sim")]
+    door_sensing: bool,
 }
 
 fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
@@ -54,6 +59,9 @@ fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
     let mut params = vec![config.join("sim.yaml"), config.join("nodes.yaml")];
     if args.evaluate {
         params.push(config.join("evaluation.yaml"));
+    }
+    if args.door_sensing {
+        params.push(config.join("door-sensing.yaml"));
     }
     params.extend(args.params);
     let opts = Options {
@@ -98,7 +106,7 @@ fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
             args.bag.as_deref(),
             stop,
         )?;
-        let table = launch::table(&compared);
+        let table = launch::table(&compared) + "\n" + &launch::confusion_table(&compared);
         println!("\n{table}");
         std::fs::write(opts.logs.join("evaluation.md"), &table)?;
         std::fs::write(

@@ -3,6 +3,7 @@
 //! stamp order with the joint states as the clock. The node feeds it what arrives; `reskill
 //! replay` feeds it a bag's messages in publish order, and both make the same beliefs.
 
+use super::door::{Angle, DoorModel, DoorTracker, Proprioception};
 use crate::ros::params::{self, Declared, Get, Values};
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use reskill::robot::world;
@@ -237,11 +238,26 @@ pub struct Inputs {
     pub door_angles: Option<(f64, f64)>,
 }
 
+/// The handle and hinge angles with their variances: from door sensing when a cell has it
+/// (exact as far as the belief goes), else as tracked without it.
+fn door_angles(inputs: &Inputs, tracked: (Angle, Angle)) -> (Angle, Angle) {
+    match inputs.door_angles {
+        Some((turn, hinge)) => {
+            let sensed = |mean| Angle {
+                mean,
+                variance: 0.0,
+            };
+            (sensed(turn), sensed(hinge))
+        }
+        None => tracked,
+    }
+}
+
 /// The most likely state and its variance per dimension, once every input has come.
 pub fn assemble(
     inputs: &Inputs,
     handle: Option<(Vector3<f64>, Matrix3<f64>)>,
-    door_prior_var: f64,
+    tracked: (Angle, Angle),
 ) -> Option<([f64; world::DIM], [f64; world::DIM])> {
     let (joints, gripper, (tcp, tcp_rot), (door, yaw_var), (h, hc)) = (
         inputs.joints?,
@@ -259,16 +275,9 @@ pub fn assemble(
     for i in 0..3 {
         v[world::HANDLE + i] = hc[(i, i)];
     }
-    match inputs.door_angles {
-        Some((handle_angle, hinge_angle)) => {
-            s[world::HANDLE_ANGLE] = handle_angle;
-            s[world::HINGE_ANGLE] = hinge_angle;
-        }
-        None => {
-            v[world::HANDLE_ANGLE] = door_prior_var;
-            v[world::HINGE_ANGLE] = door_prior_var;
-        }
-    }
+    let (turn, hinge) = door_angles(inputs, tracked);
+    (s[world::HANDLE_ANGLE], v[world::HANDLE_ANGLE]) = (turn.mean, turn.variance);
+    (s[world::HINGE_ANGLE], v[world::HINGE_ANGLE]) = (hinge.mean, hinge.variance);
     s[world::DOOR_YAW] = door_yaw(&door);
     v[world::DOOR_YAW] = yaw_var;
     s[world::TCP_ROLL] = tcp_roll(&door, &tcp_rot);
@@ -359,11 +368,8 @@ pub fn declared() -> Vec<Declared> {
             default: Double(0.005),
             check: params::non_negative,
         },
-        Declared {
-            name: "door_prior_sigma",
-            default: Double(1.0),
-            check: params::non_negative,
-        },
+        params::text("scene", ""),
+        params::text("handle", ""),
         Declared {
             name: "door_state_topic",
             default: S(String::new()),
@@ -472,6 +478,7 @@ const HELD: usize = 10_000;
 /// same beliefs.
 pub struct Estimator {
     filter: HandleFilter,
+    door: DoorTracker,
     inputs: Inputs,
     /// Inputs waiting for the clock, by (stamp, rank, arrival).
     held: BTreeMap<(i64, u8, u64), Checked>,
@@ -484,21 +491,28 @@ pub struct Estimator {
     window_ns: i64,
     joint_names: Vec<String>,
     measurement_sigma: f64,
-    door_prior_var: f64,
     period_ns: i64,
     last_ns: Option<i64>,
     frame_id: String,
 }
 
 impl Estimator {
-    pub fn new(values: &Values) -> Self {
+    /// The estimator with `values`' parameters; the scene file or handle they name may be wrong.
+    pub fn new(values: &Values) -> anyhow::Result<Self> {
         let mode = match values.string("estimator").as_str() {
             "protocol" => Mode::Protocol,
             _ => Mode::Kalman,
         };
         let arm = values.string("arm_id");
         let rate = values.double("rate");
-        Estimator {
+        let task = params::task(values, &values.string("handle"))?;
+        let door = DoorTracker::new(DoorModel {
+            door: task.scene.door,
+            handle: task.handle,
+            empty_width: task.scene.gripper.empty_width,
+        });
+        Ok(Estimator {
+            door,
             filter: HandleFilter::new(
                 mode,
                 values.double("process_noise"),
@@ -514,11 +528,10 @@ impl Estimator {
             window_ns: (values.double("reorder_window") * 1e9) as i64,
             joint_names: (1..=7).map(|i| format!("{arm}_joint{i}")).collect(),
             measurement_sigma: values.double("measurement_sigma"),
-            door_prior_var: values.double("door_prior_sigma").powi(2),
             period_ns: if rate > 0.0 { (1e9 / rate) as i64 } else { 0 },
             last_ns: None,
             frame_id: format!("{arm}_link0"),
-        }
+        })
     }
 
     /// Takes `input`, come at `now_ns`: the beliefs let out by then, or what was wrong with it.
@@ -634,15 +647,30 @@ impl Estimator {
         match input {
             Checked::Handle(o, yaw_var) => {
                 self.filter.observe(o.position, o.covariance, stamp_ns);
+                self.door.door_rotation(o.door);
                 self.inputs.door = Some((o.door, yaw_var));
             }
             Checked::Gripper(g) => self.inputs.gripper = Some(g),
             Checked::Pose(t, r) => self.inputs.tcp = Some((t, r)),
             Checked::Door(a, h) => self.inputs.door_angles = Some((a, h)),
-            Checked::TaskStart => self.filter.restart(stamp_ns),
+            Checked::TaskStart => {
+                self.filter.restart(stamp_ns);
+                self.door.restart(stamp_ns);
+            }
             Checked::Action => self.filter.action(stamp_ns),
             Checked::Joints(q) => {
                 self.inputs.joints = Some(q);
+                if let (Some((tcp, tcp_rotation)), Some(gripper)) =
+                    (self.inputs.tcp, self.inputs.gripper)
+                {
+                    let handle = self.filter.estimate();
+                    let arm = Proprioception {
+                        tcp,
+                        tcp_rotation,
+                        gripper,
+                    };
+                    self.door.update(&arm, handle.as_ref(), stamp_ns);
+                }
                 made.extend(self.belief(stamp_ns));
             }
         }
@@ -658,7 +686,7 @@ impl Estimator {
             return None;
         }
         let handle = self.filter.estimate();
-        let (state, variance) = assemble(&self.inputs, handle, self.door_prior_var)?;
+        let (state, variance) = assemble(&self.inputs, handle, self.door.angles())?;
         self.last_ns = Some(ns);
         let hc = handle.map(|(_, c)| c).unwrap_or_default();
         let mut handle_covariance = [0.0; 9];
@@ -812,7 +840,7 @@ mod tests {
     }
 
     #[test]
-    fn the_state_waits_for_every_input_and_flags_unknown_angles() {
+    fn the_state_waits_for_every_input_and_takes_sensed_angles_over_tracked_ones() {
         let mut inputs = Inputs {
             joints: Some([0.1; 7]),
             gripper: Some(0.08),
@@ -821,15 +849,22 @@ mod tests {
             door_angles: None,
         };
         let handle = Some((Vector3::new(0.6, 0.0, 0.8), r()));
-        assert!(assemble(&inputs, handle, 1.0).is_none());
+        let tracked = |mean, variance| Angle { mean, variance };
+        let tracked = (tracked(0.5, 0.04), tracked(0.25, 0.09));
+        assert!(assemble(&inputs, handle, tracked).is_none());
         inputs.door = Some((UnitQuaternion::identity(), 0.0));
-        let (s, v) = assemble(&inputs, handle, 1.0).unwrap();
+        let (s, v) = assemble(&inputs, handle, tracked).unwrap();
         assert_eq!(&s[11..14], &[0.6, 0.0, 0.8]);
-        assert_eq!((s[world::HINGE_ANGLE], v[world::HINGE_ANGLE]), (0.0, 1.0));
+        assert_eq!((s[world::HINGE_ANGLE], v[world::HINGE_ANGLE]), (0.25, 0.09));
+        assert_eq!(
+            (s[world::HANDLE_ANGLE], v[world::HANDLE_ANGLE]),
+            (0.5, 0.04)
+        );
         assert_eq!(v[world::HANDLE], SIGMA * SIGMA);
         inputs.door_angles = Some((0.2, 0.1));
-        let (s, v) = assemble(&inputs, handle, 1.0).unwrap();
+        let (s, v) = assemble(&inputs, handle, tracked).unwrap();
         assert_eq!((s[world::HANDLE_ANGLE], v[world::HANDLE_ANGLE]), (0.2, 0.0));
+        assert_eq!((s[world::HINGE_ANGLE], v[world::HINGE_ANGLE]), (0.1, 0.0));
     }
 
     /// The inputs of `ticks` 10 ms instants of an arm moving in x, with a handle observation,
@@ -893,7 +928,7 @@ mod tests {
             .map(|d| (d.name.to_string(), d.default))
             .collect();
         values.insert("estimator".into(), ParameterValue::String(mode.into()));
-        Estimator::new(&values)
+        Estimator::new(&values).unwrap()
     }
 
     fn run(e: &mut Estimator, inputs: &[(i64, Input)]) -> Vec<Belief> {

@@ -19,12 +19,13 @@
 //! The rest of the state: joints and TCP position as measured, gripper = the sum of the finger
 //! positions, `door_yaw` from the observation's orientation (perception reports the handle in
 //! the door's frame), `tcp_roll` as `Sim::world_state` computes it from the TCP orientation in
-//! that frame. The handle and hinge angles need door sensing, which a Panda does not have:
-//! with `door_state_topic` set they come from it (in the sim, its ground truth
-//! `/reskill/sim/world_state` stands in for a hinge encoder and a handle tracker, as the
-//! in-process belief uses the true angles); without it they are 0 (door shut, handle at rest)
-//! with the variance `door_prior_sigma`^2, which says they are not known.
+//! that frame. The handle and hinge angles are tracked without door sensing, from what a real
+//! cell has ([`door`]: the arm's kinematics while it holds the handle, the handle detector, the
+//! door's behaviour, with the scene's door model); with `door_state_topic` set (a hinge encoder
+//! and a handle tracker; in the sim, its ground truth `/reskill/sim/world_state` can stand in)
+//! they come from it.
 
+pub mod door;
 mod estimate;
 
 pub use estimate::*;
@@ -108,7 +109,7 @@ impl EstimatorNode {
         ros::spin(&mut node)?;
         let me = EstimatorNode {
             node,
-            estimator: Estimator::new(&values),
+            estimator: Estimator::new(&values)?,
             joint_states,
             current_pose,
             gripper,
@@ -124,7 +125,7 @@ impl EstimatorNode {
                 "estimating in {} mode; handle and hinge angles {}",
                 values.string("estimator"),
                 match values.string("door_state_topic") {
-                    t if t.is_empty() => "unknown (no door sensing)".to_string(),
+                    t if t.is_empty() => "tracked from the arm and the detector".to_string(),
                     t => format!("from {t}"),
                 }
             ),

@@ -224,33 +224,3 @@ impl Door {
         }
     }
 }
-
-/// Where the handle's grasp point is in the door frame F with the door opened by `hinge` and
-/// the handle turned by `turn` (rad): the two joints' rotations applied to its rest position.
-pub fn grasp_point_in_door(
-    cfg: &DoorConfig,
-    handle: &HandleVariant,
-    hinge: f64,
-    turn: f64,
-) -> nalgebra::Vector3<f64> {
-    use nalgebra::{Rotation3, Vector3};
-    let hub = Vector3::new(0.0, handle.height, 0.0);
-    let on_handle = Rotation3::from_axis_angle(&Vector3::z_axis(), turn)
-        * Vector3::new(-handle.grasp_offset, 0.0, -handle.standoff);
-    let axis = Vector3::new(-cfg.hub_from_hinge, 0.0, 0.0);
-    axis + Rotation3::from_axis_angle(&Vector3::y_axis(), hinge) * (hub + on_handle - axis)
-}
-
-/// Where the handle's grasp point is with the door shut, given the door frame in the world.
-pub fn grasp_point(
-    door_frame: &nalgebra::Isometry3<f64>,
-    handle: &HandleVariant,
-) -> nalgebra::Vector3<f64> {
-    door_frame
-        .transform_point(&nalgebra::Point3::new(
-            -handle.grasp_offset,
-            handle.height,
-            -handle.standoff,
-        ))
-        .coords
-}
