@@ -494,4 +494,6 @@ def test_an_evaluation_through_the_nodes_records_every_episode(work):
         facts = yaml.safe_load(meta["rosbag2"]["serialized_metadata"])[
             "rosbag2_bagfile_information"]["custom_data"]
         assert facts["reskill.strategy"] == c["strategy"] and facts["reskill.episode"] == "0"
-        assert (facts["reskill.success"] == "true") == (c["nodes_success"] == 1.0), (facts, c)
+        # The bag holds what the executor believed; the evaluation has that beside the truth.
+        assert (facts["reskill.success"] == "true") == (c["nodes_believed_success"] == 1.0), (
+            facts, c)
