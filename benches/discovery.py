@@ -4,7 +4,10 @@ waits up to 20 s for every node and the trainer's /reskill/load_model. On a miss
 the peer saw, what a second, fresh rclpy process sees, and each node's UDP sockets with their
 receive queues. Run from the repository with the ROS environment sourced:
 
-    python benches/discovery.py [launches] [first domain] [domains]
+    python benches/discovery.py [launches] [first domain] [domains] [after|before]
+
+With `before`, the peer is created before each launch starts (as a test module's peer is when
+it starts its nodes), so it sees every node join.
 
 It stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and on domains 60-69 by default,
 apart from the tests' 11-50. It stops by itself."""
@@ -44,27 +47,37 @@ def sockets(pid):
                     if f"pid={pid}," in line)
 
 
+def launch(i, env, logs):
+    """`reskill launch` on the bags' model, returned once it says the set is up."""
+    p = subprocess.Popen([str(BIN / "reskill"), "launch", "--logs", str(logs / str(i)),
+                          "--model", str(ROOT / "bags" / "model.json"), "--params",
+                          str(ROOT / "config" / "evaluation.yaml")], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         preexec_fn=die_with_parent)
+    p.stdout.readline()
+    return p
+
+
 def main():
     launches = int(sys.argv[1]) if len(sys.argv) > 1 else 50
     first = int(sys.argv[2]) if len(sys.argv) > 2 else 60
     spread = int(sys.argv[3]) if len(sys.argv) > 3 else 10
+    peer_first = len(sys.argv) > 4 and sys.argv[4] == "before"
     logs = pathlib.Path(tempfile.mkdtemp(prefix="reskill-discovery-"))
     misses = 0
     for i in range(launches):
         d = first + i % spread
         env = dict(os.environ, RUST_LOG="error", ROS_DOMAIN_ID=str(d),
                    ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-        p = subprocess.Popen([str(BIN / "reskill"), "launch", "--logs", str(logs / str(i)),
-                              "--model", str(ROOT / "bags" / "model.json"), "--params",
-                              str(ROOT / "config" / "evaluation.yaml")], env=env,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                             preexec_fn=die_with_parent)
-        p.stdout.readline()
+        if not peer_first:
+            p = launch(i, env, logs)
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=d)
         node = rclpy.create_node("discovery_peer", context=ctx)
         ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
+        if peer_first:
+            p = launch(i, env, logs)
         load = node.create_client(LoadModel, "/reskill/load_model")
         t0 = time.monotonic()
         seen = set()
