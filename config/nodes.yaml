@@ -64,6 +64,17 @@ reskill_skill_executor:
     current_pose_topic: /franka_robot_state_broadcaster/current_pose
     equilibrium_pose_topic: /cartesian_impedance_example_controller/equilibrium_pose
     gripper_namespace: /franka_gripper
+    handle_pose_topic: /reskill/perception/handle_pose   # the handle detector (pre-flight)
+    # What the arm may be sent (refused beyond, the arm holding): the equilibrium pose's speed
+    # and a box in {arm_id}_link0. The defaults are the Panda's reach above its base with speeds
+    # under its Cartesian limits; set your cell's.
+    max_speed: 1.0                 # m/s
+    max_angular_speed: 2.5         # rad/s
+    workspace_min: [-0.9, -0.9, 0.0]
+    workspace_max: [0.9, 0.9, 1.4]
+    state_timeout: 5.0             # wall s without robot state before the arm counts as lost
+    grasp_epsilon: 0.01            # a grasp holds within the handle's thickness +- this (m)
+    home_gripper: true             # franka_gripper's homing before the first task
 
 reskill_recovery_trainer:
   ros__parameters:

@@ -14,6 +14,7 @@ use reskill_msgs::RosType;
 use reskill_msgs::geometry_msgs::PoseStamped;
 use reskill_msgs::std_msgs::Header;
 use reskill_nodes::executor::episodes::SimEpisodes;
+use reskill_nodes::franka::{GRASP_EPSILON, GraspCheck};
 use reskill_nodes::ros;
 use reskill_nodes::ros::process::NodeProcess;
 use std::collections::HashMap;
@@ -34,7 +35,11 @@ fn client(name: &str) -> anyhow::Result<(ros2_client::Node, SimEpisodes)> {
     let context = ros::context()?;
     let mut node = ros::node(&context, name, &Default::default(), |_, _| Ok(()))?;
     ros::spin(&mut node)?;
-    let mut sim = SimEpisodes::new(&mut node)?;
+    let scene = SceneConfig::load(&SceneConfig::default_file())?;
+    let handle = scene
+        .handle(&scene.default_handle)
+        .ok_or_else(|| anyhow::anyhow!("the scene has no default handle"))?;
+    let mut sim = SimEpisodes::new(&mut node, GraspCheck::handle(handle, GRASP_EPSILON))?;
     sim.robot.connect(Duration::from_secs(20))?;
     Ok((node, sim))
 }

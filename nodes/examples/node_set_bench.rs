@@ -77,7 +77,7 @@ fn main() -> anyhow::Result<()> {
     };
     let stop = AtomicBool::new(false);
     let mut set = NodeSet::start(&opts)?;
-    set.wait_until_matched(false, &stop)?;
+    set.wait_until_matched(&opts, std::time::Duration::from_secs(60), &stop)?;
 
     let arrivals = Arc::new(Mutex::new(Arrivals::default()));
     let done = Arc::new(AtomicBool::new(false));

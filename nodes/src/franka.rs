@@ -1,20 +1,28 @@
 //! The `Robot` trait over DDS, through franka_ros2's names only: the equilibrium pose out;
-//! joint states, the current pose and the gripper's joint states in; the gripper's `move` and
-//! `grasp` actions. Time is the robot's clock (the stamps of its state), so the same skill code
-//! drives the in-process simulator, `reskill_sim` or a real Panda under franka_ros2.
+//! joint states, the current pose and the gripper's joint states in; the gripper's `move`,
+//! `grasp` and `homing` actions. Time is the robot's clock (the stamps of its state), so the same
+//! skill code drives the in-process simulator, `reskill_sim` or a real Panda under franka_ros2.
+//!
+//! It behaves as a real arm needs: an equilibrium pose outside the workspace box or moving faster
+//! than the limits is refused (the arm holds and the skill ends with the reason), a state stream
+//! that stops holds the arm, and a grasp is judged as franka_gripper judges it, its result kept
+//! as information about the grasp.
 
 use crate::ros;
 use crate::ros::pose::unit;
-use nalgebra::{Isometry3, Quaternion, Translation3};
+use nalgebra::{Isometry3, Quaternion, Translation3, Vector3};
 use reskill::robot::hardware::{Robot, RobotError};
 use reskill::robot::kinematics::Joints;
-use reskill_msgs::franka_msgs::{Grasp, GraspEpsilon, GraspGoal, Move, MoveGoal};
+use reskill_msgs::franka_msgs::{
+    Grasp, GraspEpsilon, GraspGoal, Homing, HomingGoal, Move, MoveGoal,
+};
 use reskill_msgs::geometry_msgs::PoseStamped;
 use reskill_msgs::sensor_msgs::JointState;
 use reskill_msgs::std_msgs::Header;
 use reskill_msgs::{RosAction, RosType};
-use ros2_client::action::{ActionClient, ActionClientQosPolicies};
+use ros2_client::action::{ActionClient, ActionClientQosPolicies, GoalId};
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::service::RmwRequestId;
 use ros2_client::{Node, Publisher, ServiceMapping, Subscription};
 use std::time::{Duration, Instant};
 
@@ -40,11 +48,63 @@ impl Default for Names {
     }
 }
 
-/// The grasp's tolerance: the skills close on whatever is between the fingers.
-const EPSILON: GraspEpsilon = GraspEpsilon {
-    inner: 0.08,
-    outer: 0.08,
-};
+/// What the arm may be sent, in `{arm_id}_link0`: a target outside the box, or one moving
+/// faster than the speeds, is refused.
+#[derive(Clone, Debug)]
+pub struct Limits {
+    /// m/s
+    pub max_speed: f64,
+    /// rad/s
+    pub max_angular_speed: f64,
+    pub workspace_min: Vector3<f64>,
+    pub workspace_max: Vector3<f64>,
+    /// How long (wall time) the state streams may stop before the arm counts as lost.
+    pub state_timeout: Duration,
+}
+
+/// How a grasp is judged, as franka_gripper judges it: the fingers close until they hold with
+/// the force, and the grasp holds if their final width is within `[width - epsilon.inner,
+/// width + epsilon.outer]`.
+#[derive(Clone, Debug)]
+pub struct GraspCheck {
+    pub width: f64,
+    pub epsilon: GraspEpsilon,
+}
+
+impl Default for Limits {
+    /// The Panda's reach above its base's plane, and speeds under its Cartesian limits (1.7 m/s,
+    /// 2.5 rad/s) with room above what the skills and the learned recoveries ask (measured
+    /// 0.40 m/s and 1.7 rad/s): a lab sets its cell's box.
+    fn default() -> Self {
+        Limits {
+            max_speed: 1.0,
+            max_angular_speed: 2.5,
+            workspace_min: Vector3::new(-0.9, -0.9, 0.0),
+            workspace_max: Vector3::new(0.9, 0.9, 1.4),
+            state_timeout: Duration::from_secs(5),
+        }
+    }
+}
+
+/// The grasp's tolerance either way (m) unless a node is told otherwise: a hand closed on the
+/// handle is within it, one that closed on nothing (about 0 m) is not.
+pub const GRASP_EPSILON: f64 = 0.01;
+
+impl GraspCheck {
+    /// The handle's thickness within `epsilon` (m) either way.
+    pub fn handle(handle: &reskill::config::HandleVariant, epsilon: f64) -> Self {
+        GraspCheck {
+            width: handle.thickness,
+            epsilon: GraspEpsilon {
+                inner: epsilon,
+                outer: epsilon,
+            },
+        }
+    }
+}
+
+type GripperClient<A> =
+    ActionClient<<A as RosAction>::Goal, <A as RosAction>::Result, <A as RosAction>::Feedback>;
 
 /// An arm behind franka_ros2's names.
 pub struct FrankaRobot {
@@ -53,9 +113,20 @@ pub struct FrankaRobot {
     joint_states: Subscription<JointState>,
     current_pose: Subscription<PoseStamped>,
     gripper_states: Subscription<JointState>,
-    grasp: ActionClient<GraspGoal, <Grasp as RosAction>::Result, <Grasp as RosAction>::Feedback>,
-    moves: ActionClient<MoveGoal, <Move as RosAction>::Result, <Move as RosAction>::Feedback>,
+    grasp: GripperClient<Grasp>,
+    moves: GripperClient<Move>,
+    homing: GripperClient<Homing>,
+    limits: Limits,
+    grasp_check: GraspCheck,
+    /// The result of the latest grasp, asked for once the gripper took the goal.
+    grasp_result: Option<RmwRequestId>,
+    /// Why the latest grasp did not hold, once its result said so.
+    grasp_missed: Option<String>,
     frame_id: String,
+    /// What came on the state streams that this arm could not take (other joint names, another
+    /// frame): the pre-flight's evidence.
+    joint_names_seen: Vec<String>,
+    pose_frame_seen: Option<String>,
     /// The latest state and its stamps (ns).
     joints: Joints,
     joints_ns: i64,
@@ -64,6 +135,8 @@ pub struct FrankaRobot {
     width: f64,
     width_ns: i64,
     target: Isometry3<f64>,
+    /// When the target was set (robot time, ns): its speed is measured from there.
+    target_ns: i64,
     last_command_ns: i64,
     /// Distance the TCP travelled by its measured poses (m): the task's cost.
     path_length: f64,
@@ -72,6 +145,7 @@ pub struct FrankaRobot {
     period_ns: i64,
     /// How long without state before the link counts as lost.
     timeout: Duration,
+    /// A refused target or a gripper goal that could not be sent: the skill ends with it.
     error: Option<String>,
     /// Wakes the waits when state arrives.
     poll: Poll,
@@ -97,7 +171,12 @@ fn client_qos() -> ActionClientQosPolicies {
 }
 
 impl FrankaRobot {
-    pub fn new(node: &mut Node, names: &Names) -> anyhow::Result<Self> {
+    pub fn new(
+        node: &mut Node,
+        names: &Names,
+        limits: Limits,
+        grasp_check: GraspCheck,
+    ) -> anyhow::Result<Self> {
         let topic = |node: &mut Node, name: &str, ty| {
             node.create_topic(&ros::name(name)?, ty, &ros::reliable(10))
                 .map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))
@@ -140,6 +219,14 @@ impl FrankaRobot {
                 client_qos(),
             )
             .map_err(|e| anyhow::anyhow!("move action client: {e:?}"))?;
+        let homing = node
+            .create_action_client(
+                ServiceMapping::Enhanced,
+                &action("homing")?,
+                &Homing::type_name(),
+                client_qos(),
+            )
+            .map_err(|e| anyhow::anyhow!("homing action client: {e:?}"))?;
         Ok(FrankaRobot {
             joint_names: (1..=7)
                 .map(|i| format!("{}_joint{i}", names.arm_id))
@@ -150,7 +237,15 @@ impl FrankaRobot {
             gripper_states,
             grasp,
             moves,
+            homing,
+            timeout: limits.state_timeout,
+            limits,
+            grasp_check,
+            grasp_result: None,
+            grasp_missed: None,
             frame_id: format!("{}_link0", names.arm_id),
+            joint_names_seen: vec![],
+            pose_frame_seen: None,
             joints: [0.0; 7],
             joints_ns: -1,
             tcp: Isometry3::identity(),
@@ -158,10 +253,10 @@ impl FrankaRobot {
             width: 0.0,
             width_ns: -1,
             target: Isometry3::identity(),
+            target_ns: 0,
             last_command_ns: i64::MIN / 2,
             path_length: 0.0,
             period_ns: 20_000_000,
-            timeout: Duration::from_secs(5),
             error: None,
             poll,
             events: Events::with_capacity(8),
@@ -192,9 +287,15 @@ impl FrankaRobot {
             if found == 7 {
                 self.joints = q;
                 self.joints_ns = m.header.stamp.to_nanos();
+            } else {
+                self.joint_names_seen = m.name;
             }
         }
         while let Ok(Some((m, _))) = self.current_pose.take() {
+            if m.header.frame_id != self.frame_id {
+                self.pose_frame_seen = Some(m.header.frame_id);
+                continue;
+            }
             let p = &m.pose.position;
             let o = &m.pose.orientation;
             let tcp = Isometry3::from_parts(
@@ -210,6 +311,14 @@ impl FrankaRobot {
         while let Ok(Some((m, _))) = self.gripper_states.take() {
             self.width = m.position.iter().take(2).sum();
             self.width_ns = m.header.stamp.to_nanos();
+        }
+        if let Some(req) = self.grasp_result
+            && let Ok(Some((_, r))) = self.grasp.receive_result(req)
+        {
+            self.grasp_result = None;
+            if !r.success {
+                self.grasp_missed = Some(r.error);
+            }
         }
     }
 
@@ -264,20 +373,126 @@ impl FrankaRobot {
         goal: G,
         what: &str,
         timeout: Duration,
-    ) -> Option<String> {
-        let Ok((req, _)) = client.send_goal(goal) else {
-            return Some(format!("{what} goal could not be sent"));
+    ) -> Result<GoalId, String> {
+        let Ok((req, goal_id)) = client.send_goal(goal) else {
+            return Err(format!("{what} goal could not be sent"));
         };
         let start = Instant::now();
         while start.elapsed() < timeout {
             match client.receive_goal_response(req) {
-                Ok(Some(r)) if r.accepted => return None,
-                Ok(Some(_)) => return Some(format!("{what} goal rejected by the gripper")),
+                Ok(Some(r)) if r.accepted => return Ok(goal_id),
+                Ok(Some(_)) => return Err(format!("{what} goal rejected by the gripper")),
                 Ok(None) => std::thread::sleep(Duration::from_micros(20)),
-                Err(e) => return Some(format!("{what} goal: {e:?}")),
+                Err(e) => return Err(format!("{what} goal: {e:?}")),
             }
         }
-        Some(format!("no answer to the {what} goal within {timeout:?}"))
+        Err(format!("no answer to the {what} goal within {timeout:?}"))
+    }
+
+    /// Why the latest grasp did not hold, once franka_gripper's result has said so (taken).
+    pub fn take_grasp_missed(&mut self) -> Option<String> {
+        self.drain();
+        self.grasp_missed.take()
+    }
+
+    /// Homes the gripper (franka_gripper's `homing`: the fingers open fully to calibrate the
+    /// width), holding the arm while it runs.
+    pub fn home(&mut self) -> Result<(), RobotError> {
+        let goal = HomingGoal::default();
+        let goal_id = Self::gripper_goal(&self.homing, goal, "homing", self.timeout)
+            .map_err(RobotError::Link)?;
+        let req = self
+            .homing
+            .request_result(goal_id)
+            .map_err(|e| RobotError::Link(format!("homing result: {e:?}")))?;
+        let start = Instant::now();
+        while start.elapsed() < self.timeout {
+            let result = self.homing.receive_result(req);
+            if let Some((_, r)) =
+                result.map_err(|e| RobotError::Link(format!("homing result: {e:?}")))?
+            {
+                return if r.success {
+                    Ok(())
+                } else {
+                    Err(RobotError::Link(format!("homing failed: {}", r.error)))
+                };
+            }
+            self.advance(0.02)?;
+        }
+        Err(RobotError::Link(format!(
+            "no homing result within {:?}",
+            self.timeout
+        )))
+    }
+
+    /// What the state streams show that does not fit this arm: the pre-flight's findings.
+    pub fn mismatches(&self, names: &Names) -> Vec<String> {
+        let mut found = vec![];
+        if self.joints_ns < 0 && !self.joint_names_seen.is_empty() {
+            found.push(format!(
+                "joint states on {} name {}, not {}_joint1..7 (arm_id {})",
+                names.joint_states,
+                self.joint_names_seen.join(", "),
+                names.arm_id,
+                names.arm_id
+            ));
+        }
+        if let Some(frame) = self.pose_frame_seen.as_ref().filter(|_| self.tcp_ns < 0) {
+            found.push(format!(
+                "the current pose on {} is in frame {frame:?}, not {:?} (arm_id {})",
+                names.current_pose, self.frame_id, names.arm_id
+            ));
+        }
+        for (ns, what, topic) in [
+            (self.joints_ns, "joint states", names.joint_states.clone()),
+            (self.tcp_ns, "current pose", names.current_pose.clone()),
+            (
+                self.width_ns,
+                "gripper joint states",
+                format!("{}/joint_states", names.gripper),
+            ),
+        ] {
+            if ns < 0 && !found.iter().any(|f| f.contains(topic.as_str())) {
+                found.push(format!("no {what} on {topic}"));
+            }
+        }
+        found
+    }
+
+    /// Why `target` may not be sent, if it may not: outside the workspace box, or faster than
+    /// the limits from where the arm was told to be or is, whichever is nearer (a target moving
+    /// back toward the measured pose lowers the controller's force, whatever its speed).
+    fn refusal(&self, target: &Isometry3<f64>) -> Option<String> {
+        let l = &self.limits;
+        let t = target.translation.vector;
+        if (0..3).any(|k| t[k] < l.workspace_min[k] || t[k] > l.workspace_max[k]) {
+            let v = |v: &Vector3<f64>| format!("[{:.3}, {:.3}, {:.3}]", v.x, v.y, v.z);
+            return Some(format!(
+                "equilibrium pose refused: {} m is outside the workspace box {} to {} (workspace_min, workspace_max)",
+                v(&t),
+                v(&l.workspace_min),
+                v(&l.workspace_max)
+            ));
+        }
+        let dt = (self.now_ns() - self.target_ns).max(self.period_ns) as f64 * 1e-9;
+        let nearer = |f: fn(&Isometry3<f64>, &Isometry3<f64>) -> f64| {
+            f(target, &self.target).min(f(target, &self.tcp)) / dt
+        };
+        let speed = nearer(|a, b| (a.translation.vector - b.translation.vector).norm());
+        let turn = nearer(|a, b| a.rotation.angle_to(&b.rotation));
+        if speed > l.max_speed {
+            return Some(format!(
+                "equilibrium pose refused: it moves at {speed:.2} m/s, faster than max_speed {} m/s",
+                l.max_speed
+            ));
+        }
+        if turn > l.max_angular_speed {
+            return Some(format!(
+                "equilibrium pose refused: it turns at {turn:.2} rad/s, faster than max_angular_speed {} rad/s",
+                l.max_angular_speed
+            ));
+        }
+        None
     }
 
     /// Distance the TCP travelled since the last [`FrankaRobot::hold`] (m).
@@ -290,6 +505,7 @@ impl FrankaRobot {
     pub fn hold(&mut self) {
         self.drain();
         self.target = self.tcp;
+        self.target_ns = self.now_ns();
         self.path_length = 0.0;
         self.last_command_ns = i64::MIN / 2;
         if self.now_ns() >= 0 {
@@ -304,6 +520,7 @@ impl FrankaRobot {
         let r = self.wait_for_state(0);
         self.timeout = saved;
         self.target = self.tcp;
+        self.target_ns = self.now_ns();
         r
     }
 }
@@ -324,29 +541,43 @@ impl Robot for FrankaRobot {
     }
 
     fn set_tcp_target(&mut self, target: Isometry3<f64>) {
+        if self.error.is_some() {
+            return;
+        }
+        if let Some(why) = self.refusal(&target) {
+            self.error = Some(why);
+            return;
+        }
         self.target = target;
+        self.target_ns = self.now_ns();
         self.publish_target();
     }
 
     fn gripper_move(&mut self, width: f64, speed: f64) {
         let goal = MoveGoal { width, speed };
-        self.error =
-            self.error
-                .take()
-                .or(Self::gripper_goal(&self.moves, goal, "move", self.timeout));
+        self.grasp_result = None;
+        let sent = Self::gripper_goal(&self.moves, goal, "move", self.timeout);
+        self.error = self.error.take().or(sent.err());
     }
 
-    fn gripper_grasp(&mut self, width: f64, speed: f64, force: f64) {
+    /// The fingers close until they hold with `force`, as franka_gripper's grasp does; the goal
+    /// names the width the handle should leave between them (the skills' `width`, 0, is where
+    /// the in-process simulator drives the fingers), so its result says whether they hold it.
+    fn gripper_grasp(&mut self, _width: f64, speed: f64, force: f64) {
         let goal = GraspGoal {
-            width,
-            epsilon: EPSILON,
+            width: self.grasp_check.width,
+            epsilon: self.grasp_check.epsilon,
             speed,
             force,
         };
-        self.error =
-            self.error
-                .take()
-                .or(Self::gripper_goal(&self.grasp, goal, "grasp", self.timeout));
+        self.grasp_result = None;
+        match Self::gripper_goal(&self.grasp, goal, "grasp", self.timeout) {
+            Ok(goal_id) => match self.grasp.request_result(goal_id) {
+                Ok(req) => self.grasp_result = Some(req),
+                Err(e) => self.error = Some(format!("grasp result: {e:?}")),
+            },
+            Err(why) => self.error = self.error.take().or(Some(why)),
+        }
     }
 
     fn advance(&mut self, duration: f64) -> Result<(), RobotError> {

@@ -47,6 +47,67 @@ const EDGES: [(&str, usize, usize); 7] = [
     ("/reskill/model", 1, 3),
 ];
 
+/// Which end of a topic the cell must have.
+enum Side {
+    Publisher,
+    Subscriber,
+}
+
+/// A topic the cell gives a set without the sim: franka_ros2's state streams, a controller that
+/// takes the equilibrium pose, the handle detector.
+struct CellEdge {
+    topic: String,
+    side: Side,
+    what: &'static str,
+}
+
+impl CellEdge {
+    fn missing(&self) -> String {
+        match self.side {
+            Side::Publisher => format!("no publisher of {} ({})", self.topic, self.what),
+            Side::Subscriber => format!("nothing subscribes to {} ({})", self.topic, self.what),
+        }
+    }
+}
+
+/// The cell's topics under the executor's names, as the params files set them.
+fn cell_edges(params: &[PathBuf]) -> anyhow::Result<Vec<CellEdge>> {
+    use crate::ros::params::{CommandLine, Get, resolve};
+    let cl = CommandLine {
+        files: params.to_vec(),
+        overrides: vec![],
+    };
+    let v = resolve(crate::executor::NODE, &crate::executor::declared(), &cl)?;
+    let edge = |name: &str, side, what| CellEdge {
+        topic: v.string(name),
+        side,
+        what,
+    };
+    Ok(vec![
+        edge(
+            "joint_states_topic",
+            Side::Publisher,
+            "the arm's joint states: is franka_bringup up on this ROS_DOMAIN_ID?",
+        ),
+        edge(
+            "current_pose_topic",
+            Side::Publisher,
+            "franka_robot_state_broadcaster's measured pose",
+        ),
+        CellEdge {
+            topic: format!("{}/joint_states", v.string("gripper_namespace")),
+            side: Side::Publisher,
+            what: "the gripper: is franka_gripper up?",
+        },
+        edge(
+            "equilibrium_pose_topic",
+            Side::Subscriber,
+            "no controller takes the equilibrium pose: is the Cartesian impedance controller loaded and active?",
+        ),
+        edge("handle_pose_topic", Side::Publisher, "the handle detector"),
+    ])
+}
+
 /// A node restarted more often than this is given up on.
 const MAX_RESTARTS: u32 = 5;
 
@@ -171,11 +232,12 @@ impl NodeSet {
         Ok(())
     }
 
-    /// The topics not yet matched, as "topic (publishers/needed, subscribers/needed)".
-    fn unmatched(&self, no_sim: bool) -> Vec<String> {
-        EDGES
+    /// The topics not yet matched, as "topic (publishers/needed, subscribers/needed)", and
+    /// with `cell` (--no-sim) what the cell does not give yet.
+    fn unmatched(&self, cell: Option<&[CellEdge]>) -> Vec<String> {
+        let mut left: Vec<String> = EDGES
             .iter()
-            .filter(|(t, _, _)| !(no_sim && *t == "/reskill/perception/handle_pose"))
+            .filter(|(t, _, _)| !(cell.is_some() && *t == "/reskill/perception/handle_pose"))
             .filter_map(|&(t, p, s)| {
                 let (np, ns) = (
                     self.node.publisher_count(t),
@@ -184,15 +246,36 @@ impl NodeSet {
                 (np < p || ns < s)
                     .then(|| format!("{t} ({np}/{p} publishers, {ns}/{s} subscribers)"))
             })
-            .collect()
+            .collect();
+        for e in cell.unwrap_or_default() {
+            let found = match e.side {
+                Side::Publisher => self.node.publisher_count(&e.topic),
+                Side::Subscriber => self.node.subscription_count(&e.topic),
+            };
+            if found == 0 {
+                left.push(e.missing());
+            }
+        }
+        left
     }
 
-    /// Waits until every node is up and the graph matched, restarting nodes that die.
-    pub fn wait_until_matched(&mut self, no_sim: bool, stop: &AtomicBool) -> anyhow::Result<()> {
-        let deadline = Instant::now() + Duration::from_secs(60);
+    /// Waits up to `wait` until every node is up and the graph matched (with --no-sim, the
+    /// cell's topics too: the pre-flight), restarting nodes that die.
+    pub fn wait_until_matched(
+        &mut self,
+        opts: &Options,
+        wait: Duration,
+        stop: &AtomicBool,
+    ) -> anyhow::Result<()> {
+        let cell = if opts.no_sim {
+            Some(cell_edges(&opts.params)?)
+        } else {
+            None
+        };
+        let deadline = Instant::now() + wait;
         loop {
             self.watch()?;
-            let left = self.unmatched(no_sim);
+            let left = self.unmatched(cell.as_deref());
             if left.is_empty() {
                 return Ok(());
             }
@@ -201,12 +284,12 @@ impl NodeSet {
                 "stopped before the set was up"
             );
             if Instant::now() > deadline {
-                let hint = if no_sim {
-                    " (without the sim, the arm's topics come from franka_ros2: is it up on this ROS_DOMAIN_ID?)"
+                let what = if opts.no_sim {
+                    "pre-flight (--no-sim): the cell is not ready"
                 } else {
-                    ""
+                    "not matched"
                 };
-                anyhow::bail!("not matched after 60 s: {}{hint}", left.join(", "));
+                anyhow::bail!("{what} after {wait:?}: {}", left.join("; "));
             }
             std::thread::sleep(Duration::from_millis(100));
         }

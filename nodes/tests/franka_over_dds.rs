@@ -5,6 +5,7 @@ use reskill::config::SceneConfig;
 use reskill::robot::episode::run_open_loop;
 use reskill::robot::skills::SkillSet;
 use reskill_nodes::executor::episodes::SimEpisodes;
+use reskill_nodes::franka::{GRASP_EPSILON, GraspCheck};
 use reskill_nodes::ros;
 use reskill_nodes::ros::process::NodeProcess;
 use std::path::Path;
@@ -35,13 +36,14 @@ fn the_nominal_skills_over_dds_match_the_in_process_rollout() {
     )
     .unwrap();
     ros::spin(&mut node).unwrap();
-    let mut sim = SimEpisodes::new(&mut node).unwrap();
-    sim.robot
-        .connect(Duration::from_secs(20))
-        .expect("the sim's state arrives");
     let scene = SceneConfig::load(&SceneConfig::default_file()).unwrap();
     let skills = SkillSet::load(&SkillSet::default_file(), &scene).unwrap();
     let handle = scene.handle(&scene.default_handle).unwrap().clone();
+    let grasp = GraspCheck::handle(&handle, GRASP_EPSILON);
+    let mut sim = SimEpisodes::new(&mut node, grasp).unwrap();
+    sim.robot
+        .connect(Duration::from_secs(20))
+        .expect("the sim's state arrives");
     // With the exact handle position the door opens.
     assert!(
         sim.open_loop(&scene, &skills, 1, 0, 0.0).unwrap(),

@@ -47,6 +47,17 @@ struct Args {
     /// detector; to compare the two.
     #[arg(long, conflicts_with = "no_sim")]
     door_sensing: bool,
+    /// Seconds to wait for the set to be up and matched (with --no-sim, for the cell too:
+    /// franka_ros2's state topics, a controller on the equilibrium pose, the handle detector).
+    #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
+    wait: f64,
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        _ => Err(format!("{s:?} is not a positive number of seconds")),
+    }
 }
 
 fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
@@ -78,7 +89,7 @@ fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
         "--evaluate needs a model: --model FILE or --train PROFILE"
     );
     let mut set = NodeSet::start(&opts)?;
-    set.wait_until_matched(opts.no_sim, stop)?;
+    set.wait_until_matched(&opts, Duration::from_secs_f64(args.wait), stop)?;
     println!(
         "reskill nodes up and matched in {:.1} s (logs in {}){}",
         started.elapsed().as_secs_f64(),

@@ -2,12 +2,14 @@
 //! symbolic state, failure mode), and runs one goal's episode at a time on it, skill by skill,
 //! as the strategy's policy chooses.
 
+use super::preflight::Preflight;
 use super::{EXECUTOR_STREAM, HOLD_STEP, Job, Report, event_of, facts};
 use crate::bag::episode::EpisodeBags;
-use crate::franka::{FrankaRobot, Names};
+use crate::franka::{FrankaRobot, GraspCheck, Limits, Names};
 use crate::ros;
 use crate::ros::model_watch::{advertise, subscribe};
 use crate::ros::params::{Get, Values};
+use nalgebra::Vector3;
 use reskill::results::policy::{Choice, Policy, Strategy};
 use reskill::robot::episode::episode_rng;
 use reskill::robot::hardware::{Robot, RobotError};
@@ -56,6 +58,10 @@ pub(super) struct Arm {
     timeout: Duration,
     /// The recorder of goals' bags, from the first goal with one.
     bags: Option<EpisodeBags>,
+    preflight: Preflight,
+    home_gripper: bool,
+    /// The pre-flight passed (and the gripper was homed): from the first task that ran.
+    ready: bool,
 }
 
 /// A judged belief: the belief, the monitor's symbolic state and, on a failure, the mode.
@@ -74,7 +80,23 @@ impl Arm {
             equilibrium_pose: values.string("equilibrium_pose_topic"),
             gripper: values.string("gripper_namespace"),
         };
-        let robot = FrankaRobot::new(node, &names)?;
+        let point = |name: &str| Vector3::from_column_slice(&values.doubles(name));
+        let limits = Limits {
+            max_speed: values.double("max_speed"),
+            max_angular_speed: values.double("max_angular_speed"),
+            workspace_min: point("workspace_min"),
+            workspace_max: point("workspace_max"),
+            state_timeout: Duration::from_secs_f64(values.double("state_timeout")),
+        };
+        anyhow::ensure!(
+            (0..3).all(|k| limits.workspace_min[k] < limits.workspace_max[k]),
+            "workspace_min {:?} must lie below workspace_max {:?} on every axis",
+            limits.workspace_min.as_slice(),
+            limits.workspace_max.as_slice()
+        );
+        let grasp = GraspCheck::handle(&task.handle, values.double("grasp_epsilon"));
+        let robot = FrankaRobot::new(node, &names, limits, grasp)?;
+        let preflight = Preflight::new(node, names, values.string("handle_pose_topic"))?;
         let qos = ros::reliable(1000);
         let beliefs = subscribe(
             node,
@@ -121,6 +143,9 @@ impl Arm {
             max_observations: values.integer("protocol_max_observations") as u64,
             timeout: Duration::from_secs_f64(values.double("judgement_timeout")),
             bags: None,
+            preflight,
+            home_gripper: values.boolean("home_gripper"),
+            ready: false,
         })
     }
 
@@ -146,6 +171,7 @@ impl Arm {
             ..Default::default()
         };
         let outcome = self.run(job, reports, &mut result);
+        self.report_grasp(reports);
         result.cost_m = self.robot.path_length();
         let (status, outcome) = match outcome {
             Ok(message) => {
@@ -210,6 +236,9 @@ impl Arm {
         let mut policy = Policy::new(job.strategy, model, self.task.skills.nominal.len())
             .map_err(Halt::Failed)?;
         let mut rng = episode_rng(goal.seed ^ EXECUTOR_STREAM, goal.episode);
+        if !self.ready {
+            self.get_ready(reports)?;
+        }
         // The bag starts before the reset: the observations the estimator takes for the task's
         // first belief may come before the task's start event does.
         if !goal.bag.is_empty() {
@@ -288,6 +317,7 @@ impl Arm {
                 target,
                 if ran.is_ok() { "ran" } else { "stopped" },
             );
+            self.report_grasp(reports);
             ran?;
             actions += 1;
         };
@@ -304,6 +334,28 @@ impl Arm {
             },
         );
         Ok(message)
+    }
+
+    /// The pre-flight and the gripper's homing, before the first task.
+    fn get_ready(&mut self, reports: &Sender<Report>) -> Result<(), Halt> {
+        let found = self.preflight.check(&mut self.robot, self.timeout);
+        if !found.is_empty() {
+            return Err(Halt::Failed(format!("pre-flight: {}", found.join("; "))));
+        }
+        if self.home_gripper {
+            self.robot
+                .home()
+                .map_err(|e| Halt::Failed(format!("{e}")))?;
+            let _ = reports.send(Report::Log(
+                LogLevel::Info,
+                format!(
+                    "pre-flight passed; the gripper is homed (width {:.3} m)",
+                    self.robot.gripper_width()
+                ),
+            ));
+        }
+        self.ready = true;
+        Ok(())
     }
 
     /// Starts the goal's sim episode and waits for the arm's state from its start.
@@ -332,6 +384,19 @@ impl Arm {
             target,
             outcome: outcome.into(),
         });
+    }
+
+    /// Logs why the latest grasp did not hold once the gripper's result has said so (it comes
+    /// when the fingers stop, which may be after the skill's end). franka_gripper tells of a grasp
+    /// outside its epsilon, which is no error of the task: the belief after the skill is judged
+    /// as any other (the failure, its mode and a recovery).
+    fn report_grasp(&mut self, reports: &Sender<Report>) {
+        if let Some(why) = self.robot.take_grasp_missed() {
+            let _ = reports.send(Report::Log(
+                LogLevel::Warn,
+                format!("the grasp did not hold: {why}"),
+            ));
+        }
     }
 
     /// Drops judgements of an earlier episode.

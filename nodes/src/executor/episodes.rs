@@ -4,7 +4,7 @@
 //! ground truth on `/reskill/sim/world_state`. Tests and benchmarks compare these episodes with
 //! the in-process ones.
 
-use crate::franka::{FrankaRobot, Names};
+use crate::franka::{FrankaRobot, GraspCheck, Limits, Names};
 use crate::ros;
 use crate::ros::pose::unit;
 use nalgebra::{Isometry3, Quaternion, Translation3, Vector3};
@@ -70,8 +70,9 @@ fn poll<T>(what: &str, mut f: impl FnMut() -> Option<T>) -> anyhow::Result<T> {
 }
 
 impl SimEpisodes {
-    pub fn new(node: &mut Node) -> anyhow::Result<Self> {
-        let robot = FrankaRobot::new(node, &Names::default())?;
+    /// A client whose grasps are judged by `grasp`.
+    pub fn new(node: &mut Node, grasp: GraspCheck) -> anyhow::Result<Self> {
+        let robot = FrankaRobot::new(node, &Names::default(), Limits::default(), grasp)?;
         let reset = node
             .create_client(
                 ServiceMapping::Enhanced,

@@ -9,9 +9,11 @@
 //!
 //! The episode runs on a worker thread that owns the arm and the judgement topics; the node's
 //! loop serves the action (cancel, results) and the model. Cancel stops the arm where it is:
-//! the next control step holds the measured pose instead of the skill's next target.
+//! the next control step holds the measured pose instead of the skill's next target. Before its
+//! first task the executor checks the cell (`preflight`) and homes the gripper.
 
 mod arm;
+mod preflight;
 
 use arm::Arm;
 pub mod episodes;
@@ -46,7 +48,9 @@ const HOLD_STEP: f64 = 0.02;
 const MAX_SKILLS: u32 = 100;
 
 pub fn declared() -> Vec<Declared> {
-    use ParameterValue::{Double, Integer};
+    use ParameterValue::{Boolean, Double, DoubleArray, Integer};
+    let limits = crate::franka::Limits::default();
+    let point = |v: nalgebra::Vector3<f64>| DoubleArray(vec![v.x, v.y, v.z]);
     vec![
         params::text("model", ""),
         params::text("scene", ""),
@@ -86,6 +90,42 @@ pub fn declared() -> Vec<Declared> {
             "/cartesian_impedance_example_controller/equilibrium_pose",
         ),
         params::ros_name("gripper_namespace", "/franka_gripper"),
+        params::ros_name("handle_pose_topic", "/reskill/perception/handle_pose"),
+        Declared {
+            name: "max_speed",
+            default: Double(limits.max_speed),
+            check: params::positive,
+        },
+        Declared {
+            name: "max_angular_speed",
+            default: Double(limits.max_angular_speed),
+            check: params::positive,
+        },
+        Declared {
+            name: "workspace_min",
+            default: point(limits.workspace_min),
+            check: params::point,
+        },
+        Declared {
+            name: "workspace_max",
+            default: point(limits.workspace_max),
+            check: params::point,
+        },
+        Declared {
+            name: "state_timeout",
+            default: Double(limits.state_timeout.as_secs_f64()),
+            check: params::positive,
+        },
+        Declared {
+            name: "grasp_epsilon",
+            default: Double(crate::franka::GRASP_EPSILON),
+            check: params::positive,
+        },
+        Declared {
+            name: "home_gripper",
+            default: Boolean(true),
+            check: params::any,
+        },
     ]
 }
 
@@ -112,6 +152,8 @@ struct Running {
 
 pub struct ExecutorNode {
     shell: Shell,
+    /// Where the equilibrium pose goes: a controller must subscribe to it.
+    equilibrium_topic: String,
     goals: Goals<ExecuteTask>,
     jobs: Sender<Job>,
     reports: Receiver<Report>,
@@ -136,6 +178,7 @@ impl ExecutorNode {
             reports,
             running: None,
             default_max_skills: values.integer("max_skills") as u32,
+            equilibrium_topic: values.string("equilibrium_pose_topic"),
         };
         me.shell.say_model(
             "executing",
@@ -261,6 +304,12 @@ impl ExecutorNode {
         }
         if !goal.bag.is_empty() {
             check_bag(Path::new(&goal.bag))?;
+        }
+        if self.shell.node.subscription_count(&self.equilibrium_topic) == 0 {
+            return Err(format!(
+                "pre-flight: no controller subscribes to {}, so the arm would not follow the skills (is the Cartesian impedance controller loaded and active?)",
+                self.equilibrium_topic
+            ));
         }
         Ok(strategy)
     }

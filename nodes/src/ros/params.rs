@@ -52,7 +52,6 @@ pub fn positive(v: &ParameterValue) -> Result<(), String> {
     }
 }
 
-/// An absolute ROS name (`/a/b`).
 /// A whole number of at least 1.
 pub fn count(v: &ParameterValue) -> Result<(), String> {
     match v {
@@ -61,6 +60,15 @@ pub fn count(v: &ParameterValue) -> Result<(), String> {
     }
 }
 
+/// A point: three finite numbers (m).
+pub fn point(v: &ParameterValue) -> Result<(), String> {
+    match v {
+        ParameterValue::DoubleArray(x) if x.len() == 3 && x.iter().all(|c| c.is_finite()) => Ok(()),
+        _ => Err("must be three finite numbers [x, y, z]".into()),
+    }
+}
+
+/// An absolute ROS name (`/a/b`).
 pub fn absolute_name(v: &ParameterValue) -> Result<(), String> {
     match v {
         ParameterValue::String(s)
@@ -289,6 +297,7 @@ pub trait Get {
     fn string(&self, name: &str) -> String;
     fn integer(&self, name: &str) -> i64;
     fn boolean(&self, name: &str) -> bool;
+    fn doubles(&self, name: &str) -> Vec<f64>;
 }
 
 impl Get for Values {
@@ -312,6 +321,12 @@ impl Get for Values {
     }
     fn boolean(&self, name: &str) -> bool {
         matches!(self.get(name), Some(ParameterValue::Boolean(true)))
+    }
+    fn doubles(&self, name: &str) -> Vec<f64> {
+        match self.get(name) {
+            Some(ParameterValue::DoubleArray(x)) => x.clone(),
+            _ => vec![],
+        }
     }
 }
 
@@ -424,6 +439,27 @@ mod tests {
         .to_string();
         assert!(e.contains("expected a number"), "{e}");
         assert!(CommandLine::parse(["--ros-args".into(), "-p".into(), "x".into()]).is_err());
+        let executor = crate::executor::declared();
+        for bad in ["workspace_max:=[0.9, 0.9]", "workspace_max:=[0.9, .nan, 1.0]"] {
+            let e = resolve(
+                "reskill_skill_executor",
+                &executor,
+                &args(&["--ros-args", "-p", bad]),
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(
+                e.contains("workspace_max") && e.contains("three finite numbers"),
+                "{e}"
+            );
+        }
+        let ok = resolve(
+            "reskill_skill_executor",
+            &executor,
+            &args(&["--ros-args", "-p", "workspace_max:=[0.9, 0.5, 1]"]),
+        )
+        .unwrap();
+        assert_eq!(ok.doubles("workspace_max"), vec![0.9, 0.5, 1.0]);
     }
 
     #[test]

@@ -126,12 +126,9 @@ impl Active {
     pub fn start(sim: &mut Sim, id: GoalId, info: GoalInfo, command: Command) -> Self {
         match command {
             Command::Move { width, speed } => sim.gripper_move(width, speed),
-            Command::Grasp {
-                width,
-                speed,
-                force,
-                ..
-            } => sim.gripper_grasp(width, speed, force),
+            // franka_gripper closes until the force holds whatever is there: the goal's width
+            // only judges the grasp (`step`). The in-process skills' grasp (width 0) drives alike.
+            Command::Grasp { speed, force, .. } => sim.gripper_grasp(0.0, speed, force),
             Command::Homing => sim.gripper_move(MAX_WIDTH, 0.1),
         }
         Active {
