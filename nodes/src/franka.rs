@@ -86,6 +86,10 @@ impl Default for Limits {
     }
 }
 
+/// How long the gripper's homing may take (wall time): on a Panda the fingers close and open
+/// fully, a few seconds.
+const HOMING_TIMEOUT: Duration = Duration::from_secs(30);
+
 /// The grasp's tolerance either way (m) unless a node is told otherwise: a hand closed on the
 /// handle is within it, one that closed on nothing (about 0 m) is not.
 pub const GRASP_EPSILON: f64 = 0.01;
@@ -406,7 +410,7 @@ impl FrankaRobot {
             .request_result(goal_id)
             .map_err(|e| RobotError::Link(format!("homing result: {e:?}")))?;
         let start = Instant::now();
-        while start.elapsed() < self.timeout {
+        while start.elapsed() < HOMING_TIMEOUT {
             let result = self.homing.receive_result(req);
             if let Some((_, r)) =
                 result.map_err(|e| RobotError::Link(format!("homing result: {e:?}")))?
@@ -420,8 +424,7 @@ impl FrankaRobot {
             self.advance(0.02)?;
         }
         Err(RobotError::Link(format!(
-            "no homing result within {:?}",
-            self.timeout
+            "no homing result within {HOMING_TIMEOUT:?}"
         )))
     }
 

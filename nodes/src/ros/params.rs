@@ -440,7 +440,10 @@ mod tests {
         assert!(e.contains("expected a number"), "{e}");
         assert!(CommandLine::parse(["--ros-args".into(), "-p".into(), "x".into()]).is_err());
         let executor = crate::executor::declared();
-        for bad in ["workspace_max:=[0.9, 0.9]", "workspace_max:=[0.9, .nan, 1.0]"] {
+        for bad in [
+            "workspace_max:=[0.9, 0.9]",
+            "workspace_max:=[0.9, .nan, 1.0]",
+        ] {
             let e = resolve(
                 "reskill_skill_executor",
                 &executor,
