@@ -59,7 +59,7 @@ reskill_skill_executor:
     symbolic_state_topic: /reskill/symbolic_state
     failure_mode_topic: /reskill/failure_mode
     skill_events_topic: /reskill/skill_events
-    reset_service: /reskill/sim/reset   # used by goals with reset (the sim only)
+    reset_service: /reskill/sim/reset   # used by goals with reset (the sim only; empty: none)
     joint_states_topic: /franka/joint_states
     current_pose_topic: /franka_robot_state_broadcaster/current_pose
     equilibrium_pose_topic: /cartesian_impedance_example_controller/equilibrium_pose

@@ -20,7 +20,8 @@ struct Args {
     /// Model file the learning nodes start with (else they wait for one on /reskill/model).
     #[arg(long)]
     model: Option<PathBuf>,
-    /// Do not start reskill_sim: the arm is a real Panda under franka_ros2 on this domain.
+    /// Do not start reskill_sim: the arm is a real Panda under franka_ros2 on this domain
+    /// (adds config/no-sim.yaml: no sim reset); the wait for the set checks the cell.
     #[arg(long)]
     no_sim: bool,
     /// Folder for the nodes' logs (and the model --train writes).
@@ -73,6 +74,9 @@ fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
     }
     if args.door_sensing {
         params.push(config.join("door-sensing.yaml"));
+    }
+    if args.no_sim {
+        params.push(config.join("no-sim.yaml"));
     }
     params.extend(args.params);
     let opts = Options {

@@ -373,10 +373,7 @@ pub fn declared() -> Vec<Declared> {
         Declared {
             name: "door_state_topic",
             default: S(String::new()),
-            check: |v| match v {
-                ParameterValue::String(s) if s.is_empty() => Ok(()),
-                _ => params::absolute_name(v).map_err(|e| format!("{e}, or empty")),
-            },
+            check: params::optional_name,
         },
         params::ros_name("joint_states_topic", "/franka/joint_states"),
         params::ros_name(

@@ -52,7 +52,8 @@ pub(super) struct Arm {
     symbolic: Subscription<SymbolicState>,
     failure_modes: Subscription<FailureMode>,
     events: Publisher<SkillEvent>,
-    reset: Client<ResetEpisodeRequest, ResetEpisodeResponse>,
+    /// The sim's reset, unless the arm is a real one.
+    reset: Option<Client<ResetEpisodeRequest, ResetEpisodeResponse>>,
     protocol: bool,
     max_observations: u64,
     timeout: Duration,
@@ -122,15 +123,19 @@ impl Arm {
             SkillEvent::type_name(),
             ros::reliable(100),
         )?;
-        let reset = node
-            .create_client(
-                ServiceMapping::Enhanced,
-                &ros::name(&values.string("reset_service"))?,
-                &ResetEpisode::type_name(),
-                ros::reliable(10),
-                ros::reliable(10),
-            )
-            .map_err(|e| anyhow::anyhow!("reset client: {e:?}"))?;
+        let reset = match values.string("reset_service") {
+            name if name.is_empty() => None,
+            name => Some(
+                node.create_client(
+                    ServiceMapping::Enhanced,
+                    &ros::name(&name)?,
+                    &ResetEpisode::type_name(),
+                    ros::reliable(10),
+                    ros::reliable(10),
+                )
+                .map_err(|e| anyhow::anyhow!("reset client: {e:?}"))?,
+            ),
+        };
         Ok(Arm {
             task,
             robot,
@@ -366,7 +371,10 @@ impl Arm {
             handle: goal.handle.clone(),
             sigma: goal.sigma,
         };
-        let start = crate::executor::episodes::reset(&self.reset, request, self.timeout)
+        let Some(client) = &self.reset else {
+            return Err(Halt::Failed("no sim to reset".into()));
+        };
+        let start = crate::executor::episodes::reset(client, request, self.timeout)
             .map_err(|e| Halt::Failed(e.to_string()))?;
         self.robot.wait_for_state(start).map_err(Halt::from)
     }

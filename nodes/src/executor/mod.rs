@@ -79,7 +79,12 @@ pub fn declared() -> Vec<Declared> {
         params::ros_name("symbolic_state_topic", "/reskill/symbolic_state"),
         params::ros_name("failure_mode_topic", "/reskill/failure_mode"),
         params::ros_name("skill_events_topic", "/reskill/skill_events"),
-        params::ros_name("reset_service", "/reskill/sim/reset"),
+        // Empty (a real arm, `reskill launch --no-sim`): no sim to reset, so no client of one.
+        Declared {
+            name: "reset_service",
+            default: ParameterValue::String("/reskill/sim/reset".into()),
+            check: params::optional_name,
+        },
         params::ros_name("joint_states_topic", "/franka/joint_states"),
         params::ros_name(
             "current_pose_topic",
@@ -154,6 +159,8 @@ pub struct ExecutorNode {
     shell: Shell,
     /// Where the equilibrium pose goes: a controller must subscribe to it.
     equilibrium_topic: String,
+    /// Whether goals may reset a sim episode (a reset service is named).
+    resettable: bool,
     goals: Goals<ExecuteTask>,
     jobs: Sender<Job>,
     reports: Receiver<Report>,
@@ -179,6 +186,7 @@ impl ExecutorNode {
             running: None,
             default_max_skills: values.integer("max_skills") as u32,
             equilibrium_topic: values.string("equilibrium_pose_topic"),
+            resettable: !values.string("reset_service").is_empty(),
         };
         me.shell.say_model(
             "executing",
@@ -298,6 +306,11 @@ impl ExecutorNode {
                 "max_skills {} is more than {MAX_SKILLS}",
                 goal.max_skills
             ));
+        }
+        if goal.reset && !self.resettable {
+            return Err(
+                "reset: this executor has no sim to reset (reset_service is empty, as on a real arm): send goals with reset false".into(),
+            );
         }
         if goal.reset && goal.sigma.is_nan() {
             return Err("sigma is NaN".into());

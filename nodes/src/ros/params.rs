@@ -68,6 +68,14 @@ pub fn point(v: &ParameterValue) -> Result<(), String> {
     }
 }
 
+/// An absolute ROS name, or empty (none).
+pub fn optional_name(v: &ParameterValue) -> Result<(), String> {
+    match v {
+        ParameterValue::String(s) if s.is_empty() => Ok(()),
+        _ => absolute_name(v).map_err(|e| format!("{e}, or empty")),
+    }
+}
+
 /// An absolute ROS name (`/a/b`).
 pub fn absolute_name(v: &ParameterValue) -> Result<(), String> {
     match v {
