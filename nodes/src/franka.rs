@@ -507,6 +507,9 @@ impl FrankaRobot {
     /// a stop, or a robot whose clock started again.
     pub fn hold(&mut self) {
         self.drain();
+        // A grasp of an earlier episode says nothing of the next.
+        self.grasp_result = None;
+        self.grasp_missed = None;
         self.target = self.tcp;
         self.target_ns = self.now_ns();
         self.path_length = 0.0;
