@@ -348,9 +348,7 @@ impl Arm {
             return Err(Halt::Failed(format!("pre-flight: {}", found.join("; "))));
         }
         if self.home_gripper {
-            self.robot
-                .home()
-                .map_err(|e| Halt::Failed(format!("{e}")))?;
+            self.robot.home()?;
             let _ = reports.send(Report::Log(
                 LogLevel::Info,
                 format!(
