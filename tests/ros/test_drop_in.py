@@ -85,9 +85,11 @@ def test_no_sim_name_is_in_the_graph(peer):
     nodes = spin(ex, lambda: (lambda n: n if {"franka_standin", "reskill_skill_executor"} <= n
                               else None)(set(node.get_node_names())), 20, "the nodes")
     assert "reskill_sim" not in nodes
-    names = [n for n, _ in node.get_topic_names_and_types()] + \
-        [n for n, _ in node.get_service_names_and_types()]
-    assert "/franka/joint_states" in names and "/reskill/belief" in names, names
+    def names():
+        found = [n for n, _ in node.get_topic_names_and_types()] + \
+            [n for n, _ in node.get_service_names_and_types()]
+        return {"/franka/joint_states", "/reskill/belief"} <= set(found) and found
+    names = spin(ex, names, 20, "the cell's and the set's topics")
     assert not [n for n in names if n.startswith("/reskill/sim/")], names
 
 

@@ -121,16 +121,15 @@ def test_the_whole_graph_is_visible_with_its_types(rcl, launch):
         "/reskill/training_progress": "reskill_msgs/msg/TrainingProgress",
         "/cartesian_impedance_example_controller/equilibrium_pose": "geometry_msgs/msg/PoseStamped",
     }
+    # The actions' hidden topics, with the action types.
+    want["/reskill/execute_task/_action/feedback"] = "reskill_msgs/action/ExecuteTask_FeedbackMessage"
+    want["/reskill/train_recoveries/_action/feedback"] = \
+        "reskill_msgs/action/TrainRecoveries_FeedbackMessage"
+
     def all_there():
         types = dict(rcl.get_topic_names_and_types())
         return all(want[t] in types.get(t, []) for t in want)
     wait_for(all_there, what="every topic with its type", spin=rcl)
-    # The actions' hidden topics, with the action types.
-    types = dict(rcl.get_topic_names_and_types())
-    assert "reskill_msgs/action/ExecuteTask_FeedbackMessage" in \
-        types["/reskill/execute_task/_action/feedback"]
-    assert "reskill_msgs/action/TrainRecoveries_FeedbackMessage" in \
-        types["/reskill/train_recoveries/_action/feedback"]
 
 
 def test_without_a_model_open_loop_runs_and_the_rest_is_refused(rcl, executor):

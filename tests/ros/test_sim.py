@@ -78,8 +78,14 @@ def test_graph_has_the_node_and_every_name_with_its_type(rcl, sim):
     found = wait_for(topics, what="the sim's topics", spin=rcl)
     assert "/cartesian_impedance_example_controller/equilibrium_pose" in dict(
         rcl.get_subscriber_names_and_types_by_node("reskill_sim", "/")), found
-    services = dict(wait_for(lambda: rcl.get_service_names_and_types_by_node("reskill_sim", "/"),
-                             what="services", spin=rcl))
+    # The graph fills in endpoint by endpoint: wait for every service named, not the first.
+    expected_services = ["/reskill/sim/reset", "/franka_gripper/stop", "/reskill_sim/get_parameters"]
+
+    def services_found():
+        found = dict(rcl.get_service_names_and_types_by_node("reskill_sim", "/"))
+        return all(s in found for s in expected_services) and found
+
+    services = wait_for(services_found, what="services", spin=rcl)
     assert services["/reskill/sim/reset"] == ["reskill_msgs/srv/ResetEpisode"]
     assert services["/franka_gripper/stop"] == ["std_srvs/srv/Trigger"]
     assert "rcl_interfaces/srv/GetParameters" in services["/reskill_sim/get_parameters"]
