@@ -75,6 +75,10 @@ reskill_skill_executor:
     state_timeout: 5.0             # wall s without robot state before the arm counts as lost
     grasp_epsilon: 0.01            # a grasp holds within the handle's thickness +- this (m)
     home_gripper: true             # franka_gripper's homing before the first task
+    min_state_rate: 25.0           # Hz of robot time the pre-flight needs of joint states and pose
+    min_gripper_rate: 10.0         # Hz of robot time it needs of the gripper's joint states
+    dry_run: false                 # plan goals, publish their paths, send the arm nothing
+    planned_path_topic: /reskill/planned_path   # the dry run's paths (nav_msgs/Path)
 
 reskill_recovery_trainer:
   ros__parameters:

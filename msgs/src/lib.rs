@@ -20,6 +20,7 @@ use ros2_client::{ActionTypeName, Message, MessageTypeName, ServiceTypeName};
 pub mod builtin_interfaces;
 pub mod franka_msgs;
 pub mod geometry_msgs;
+pub mod nav_msgs;
 pub mod reskill_msgs;
 pub mod rosgraph_msgs;
 pub mod sensor_msgs;

@@ -14,6 +14,7 @@ use reskill_msgs::franka_msgs::{Grasp, GraspEpsilon, Homing, Move};
 use reskill_msgs::geometry_msgs::{
     Point, Pose, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion,
 };
+use reskill_msgs::nav_msgs::Path as NavPath;
 use reskill_msgs::reskill_msgs::{
     Belief, ClassifyFailure, ExecuteTask, FailureMode, LoadModel, ModelInfo, ResetEpisode,
     SkillEvent, SymbolicState, TrainRecoveries, TrainingProgress, WorldState,
@@ -243,6 +244,7 @@ fn rust_types() -> (Vec<Interface>, Registry, BTreeMap<String, String>) {
     .msg::<PoseStamped>()
     .msg::<PoseWithCovariance>()
     .msg::<PoseWithCovarianceStamped>()
+    .msg::<NavPath>()
     .msg::<JointState>()
     .msg::<Clock>()
     .srv::<Trigger>()

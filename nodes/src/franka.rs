@@ -86,6 +86,85 @@ impl Default for Limits {
     }
 }
 
+impl Limits {
+    /// Why `target` may not be sent `dt` seconds after `last` was, with the arm measured at
+    /// `tcp`, if it may not: outside the workspace box, or faster than the limits from where the
+    /// arm was told to be or is, whichever is nearer (a target moving back toward the measured
+    /// pose lowers the controller's force, whatever its speed).
+    pub fn refusal(
+        &self,
+        target: &Isometry3<f64>,
+        last: &Isometry3<f64>,
+        tcp: &Isometry3<f64>,
+        dt: f64,
+    ) -> Option<String> {
+        let t = target.translation.vector;
+        if (0..3).any(|k| t[k] < self.workspace_min[k] || t[k] > self.workspace_max[k]) {
+            let v = |v: &Vector3<f64>| format!("[{:.3}, {:.3}, {:.3}]", v.x, v.y, v.z);
+            return Some(format!(
+                "equilibrium pose refused: {} m is outside the workspace box {} to {} (workspace_min, workspace_max)",
+                v(&t),
+                v(&self.workspace_min),
+                v(&self.workspace_max)
+            ));
+        }
+        let nearer = |f: fn(&Isometry3<f64>, &Isometry3<f64>) -> f64| {
+            f(target, last).min(f(target, tcp)) / dt
+        };
+        let speed = nearer(|a, b| (a.translation.vector - b.translation.vector).norm());
+        let turn = nearer(|a, b| a.rotation.angle_to(&b.rotation));
+        if speed > self.max_speed {
+            return Some(format!(
+                "equilibrium pose refused: it moves at {speed:.2} m/s, faster than max_speed {} m/s",
+                self.max_speed
+            ));
+        }
+        if turn > self.max_angular_speed {
+            return Some(format!(
+                "equilibrium pose refused: it turns at {turn:.2} rad/s, faster than max_angular_speed {} rad/s",
+                self.max_angular_speed
+            ));
+        }
+        None
+    }
+}
+
+/// A state stream's rate in robot time, from the stamps since counting began.
+#[derive(Clone, Copy, Debug, Default)]
+struct Rate {
+    count: u64,
+    first_ns: i64,
+    last_ns: i64,
+}
+
+impl Rate {
+    fn tick(&mut self, ns: i64) {
+        if self.count == 0 {
+            self.first_ns = ns;
+        }
+        self.count += 1;
+        self.last_ns = ns;
+    }
+
+    /// Messages per second of robot time (0 with fewer than two).
+    fn hz(&self) -> f64 {
+        let span = (self.last_ns - self.first_ns) as f64 * 1e-9;
+        if self.count < 2 || span <= 0.0 {
+            0.0
+        } else {
+            (self.count - 1) as f64 / span
+        }
+    }
+}
+
+/// The least rates (Hz of robot time) the pre-flight accepts of the state streams: the arm's
+/// (joint states, current pose) and the gripper's.
+#[derive(Clone, Copy, Debug)]
+pub struct MinRates {
+    pub arm: f64,
+    pub gripper: f64,
+}
+
 /// How long the gripper's homing may take (wall time): on a Panda the fingers close and open
 /// fully, a few seconds.
 const HOMING_TIMEOUT: Duration = Duration::from_secs(30);
@@ -151,6 +230,11 @@ pub struct FrankaRobot {
     timeout: Duration,
     /// A refused target or a gripper goal that could not be sent: the skill ends with it.
     error: Option<String>,
+    /// Whether anything is sent to the arm and the gripper (not in a dry run: time passes as the
+    /// state streams tell, and a gripper goal is an error).
+    commands: bool,
+    /// The state streams' rates (joint states, current pose, gripper), from [`FrankaRobot::count_rates`].
+    rates: [Rate; 3],
     /// Wakes the waits when state arrives.
     poll: Poll,
     events: Events,
@@ -175,11 +259,13 @@ fn client_qos() -> ActionClientQosPolicies {
 }
 
 impl FrankaRobot {
+    /// An arm that is sent commands unless `commands` is false (a dry run).
     pub fn new(
         node: &mut Node,
         names: &Names,
         limits: Limits,
         grasp_check: GraspCheck,
+        commands: bool,
     ) -> anyhow::Result<Self> {
         let topic = |node: &mut Node, name: &str, ty| {
             node.create_topic(&ros::name(name)?, ty, &ros::reliable(10))
@@ -262,6 +348,8 @@ impl FrankaRobot {
             path_length: 0.0,
             period_ns: 20_000_000,
             error: None,
+            commands,
+            rates: [Rate::default(); 3],
             poll,
             events: Events::with_capacity(8),
         })
@@ -291,6 +379,7 @@ impl FrankaRobot {
             if found == 7 {
                 self.joints = q;
                 self.joints_ns = m.header.stamp.to_nanos();
+                self.rates[0].tick(self.joints_ns);
             } else {
                 self.joint_names_seen = m.name;
             }
@@ -311,10 +400,12 @@ impl FrankaRobot {
             }
             self.tcp = tcp;
             self.tcp_ns = m.header.stamp.to_nanos();
+            self.rates[1].tick(self.tcp_ns);
         }
         while let Ok(Some((m, _))) = self.gripper_states.take() {
             self.width = m.position.iter().take(2).sum();
             self.width_ns = m.header.stamp.to_nanos();
+            self.rates[2].tick(self.width_ns);
         }
         if let Some(req) = self.grasp_result
             && let Ok(Some((_, r))) = self.grasp.receive_result(req)
@@ -353,6 +444,10 @@ impl FrankaRobot {
 
     fn publish_target(&mut self) {
         let now = self.now_ns();
+        self.last_command_ns = now;
+        if !self.commands {
+            return;
+        }
         let msg = PoseStamped {
             header: Header {
                 stamp: ros::stamp(now),
@@ -363,7 +458,6 @@ impl FrankaRobot {
         if self.equilibrium.publish(msg).is_err() {
             self.error = Some("equilibrium pose could not be sent".into());
         }
-        self.last_command_ns = now;
     }
 
     /// Sends a gripper goal and waits for the hand to accept it, so that it takes effect at the
@@ -373,11 +467,15 @@ impl FrankaRobot {
         R: ros2_client::Message + Clone + 'static,
         F: ros2_client::Message + 'static,
     >(
+        &self,
         client: &ActionClient<G, R, F>,
         goal: G,
         what: &str,
-        timeout: Duration,
     ) -> Result<GoalId, String> {
+        if !self.commands {
+            return Err(format!("a dry run sends no {what} goal"));
+        }
+        let timeout = self.timeout;
         let Ok((req, goal_id)) = client.send_goal(goal) else {
             return Err(format!("{what} goal could not be sent"));
         };
@@ -403,7 +501,8 @@ impl FrankaRobot {
     /// width), holding the arm while it runs.
     pub fn home(&mut self) -> Result<(), RobotError> {
         let goal = HomingGoal::default();
-        let goal_id = Self::gripper_goal(&self.homing, goal, "homing", self.timeout)
+        let goal_id = self
+            .gripper_goal(&self.homing, goal, "homing")
             .map_err(RobotError::Link)?;
         let req = self
             .homing
@@ -462,40 +561,36 @@ impl FrankaRobot {
         found
     }
 
-    /// Why `target` may not be sent, if it may not: outside the workspace box, or faster than
-    /// the limits from where the arm was told to be or is, whichever is nearer (a target moving
-    /// back toward the measured pose lowers the controller's force, whatever its speed).
+    /// Starts counting the state streams' rates afresh.
+    pub fn count_rates(&mut self) {
+        self.drain();
+        self.rates = [Rate::default(); 3];
+    }
+
+    /// The state streams slower than `min` since [`FrankaRobot::count_rates`], in robot time.
+    pub fn slow_streams(&self, names: &Names, min: MinRates) -> Vec<String> {
+        let gripper = format!("{}/joint_states", names.gripper);
+        [
+            (&names.joint_states, min.arm, "min_state_rate"),
+            (&names.current_pose, min.arm, "min_state_rate"),
+            (&gripper, min.gripper, "min_gripper_rate"),
+        ]
+        .into_iter()
+        .zip(self.rates)
+        .filter(|((_, least, _), rate)| rate.count > 0 && rate.hz() < *least)
+        .map(|((topic, least, param), rate)| {
+            format!(
+                "{topic} comes at {:.1} Hz of robot time, slower than {least} Hz ({param})",
+                rate.hz()
+            )
+        })
+        .collect()
+    }
+
+    /// Why `target` may not be sent, if it may not (see [`Limits::refusal`]).
     fn refusal(&self, target: &Isometry3<f64>) -> Option<String> {
-        let l = &self.limits;
-        let t = target.translation.vector;
-        if (0..3).any(|k| t[k] < l.workspace_min[k] || t[k] > l.workspace_max[k]) {
-            let v = |v: &Vector3<f64>| format!("[{:.3}, {:.3}, {:.3}]", v.x, v.y, v.z);
-            return Some(format!(
-                "equilibrium pose refused: {} m is outside the workspace box {} to {} (workspace_min, workspace_max)",
-                v(&t),
-                v(&l.workspace_min),
-                v(&l.workspace_max)
-            ));
-        }
         let dt = (self.now_ns() - self.target_ns).max(self.period_ns) as f64 * 1e-9;
-        let nearer = |f: fn(&Isometry3<f64>, &Isometry3<f64>) -> f64| {
-            f(target, &self.target).min(f(target, &self.tcp)) / dt
-        };
-        let speed = nearer(|a, b| (a.translation.vector - b.translation.vector).norm());
-        let turn = nearer(|a, b| a.rotation.angle_to(&b.rotation));
-        if speed > l.max_speed {
-            return Some(format!(
-                "equilibrium pose refused: it moves at {speed:.2} m/s, faster than max_speed {} m/s",
-                l.max_speed
-            ));
-        }
-        if turn > l.max_angular_speed {
-            return Some(format!(
-                "equilibrium pose refused: it turns at {turn:.2} rad/s, faster than max_angular_speed {} rad/s",
-                l.max_angular_speed
-            ));
-        }
-        None
+        self.limits.refusal(target, &self.target, &self.tcp, dt)
     }
 
     /// Distance the TCP travelled since the last [`FrankaRobot::hold`] (m).
@@ -562,7 +657,7 @@ impl Robot for FrankaRobot {
     fn gripper_move(&mut self, width: f64, speed: f64) {
         let goal = MoveGoal { width, speed };
         self.grasp_result = None;
-        let sent = Self::gripper_goal(&self.moves, goal, "move", self.timeout);
+        let sent = self.gripper_goal(&self.moves, goal, "move");
         self.error = self.error.take().or(sent.err());
     }
 
@@ -577,7 +672,7 @@ impl Robot for FrankaRobot {
             force,
         };
         self.grasp_result = None;
-        match Self::gripper_goal(&self.grasp, goal, "grasp", self.timeout) {
+        match self.gripper_goal(&self.grasp, goal, "grasp") {
             Ok(goal_id) => match self.grasp.request_result(goal_id) {
                 Ok(req) => self.grasp_result = Some(req),
                 Err(e) => self.error = Some(format!("grasp result: {e:?}")),

@@ -1,6 +1,8 @@
 """The executor as a real cell needs it, against reskill_sim through `reskill launch`: the
 pre-flight names what does not fit the cell (no controller on the equilibrium pose topic, other
-joint names and base frame, a gripper that is not there, a silent handle detector); an
+joint names and base frame, a gripper that is not there, a silent handle detector, streams
+slower than the cell needs, a topic of another type); a dry run plans the skills and the
+recovery it would choose as paths and sends the arm nothing; an
 equilibrium pose outside the workspace box or faster than the limits is refused and the arm
 holds; a state stream that stops holds the arm and aborts the goal; a grasp that franka_gripper
 judges missed is told in the skill's end event and leads to the failure path (a failure mode
@@ -20,6 +22,7 @@ from rclpy.action import ActionClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
 from rcl_interfaces.msg import Log
 from reskill_msgs.action import ExecuteTask
 from reskill_msgs.msg import SkillEvent, WorldState
@@ -30,6 +33,8 @@ RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 ROSOUT = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 MODEL = str(ROOT / "bags" / "model.json")
+EQUILIBRIUM = "/cartesian_impedance_example_controller/equilibrium_pose"
+NOMINAL = ["ReachAndGraspHandle", "RotateHandle", "PullHandle"]
 
 
 class Cell:
@@ -147,6 +152,63 @@ def test_the_preflight_names_what_does_not_fit_the_cell(ros_domain, tmp_path):
         assert 'frame "panda_link0", not "fr3_link0"' in m, m
         assert "no gripper joint states on /no_gripper/joint_states" in m, m
         assert "the handle detector on /no_detector/pose has not reported" in m, m
+    # Streams slower than the cell needs; a detector topic that carries another type.
+    with cell(ros_domain, tmp_path, {"min_state_rate": 500.0, "min_gripper_rate": 500.0,
+                                     "handle_pose_topic": "/franka/joint_states",
+                                     "judgement_timeout": 2.0}) as c:
+        m = c.run(task()).result.message
+        assert "/franka/joint_states comes at 100.0 Hz of robot time, slower than 500 Hz " \
+            "(min_state_rate)" in m, m
+        assert "/franka_gripper/joint_states comes at" in m and "(min_gripper_rate)" in m, m
+        assert "/franka/joint_states is published as sensor_msgs/msg/JointState, not " \
+            "geometry_msgs/msg/PoseWithCovarianceStamped" in m, m
+
+
+def test_a_dry_run_plans_the_skills_and_the_recovery_and_sends_the_arm_nothing(
+        ros_domain, tmp_path):
+    with cell(ros_domain, tmp_path, {"dry_run": True}, model=MODEL) as c:
+        paths, sent, world, poses = [], [], [], []
+        c.node.create_subscription(Path, "/reskill/planned_path", paths.append, RELIABLE)
+        c.node.create_subscription(PoseStamped, EQUILIBRIUM, sent.append, RELIABLE)
+        c.node.create_subscription(WorldState, "/reskill/sim/world_state", world.append, RELIABLE)
+        c.node.create_subscription(PoseStamped, "/franka_robot_state_broadcaster/current_pose",
+                                   poses.append, RELIABLE)
+        r = c.run(task())
+        assert r.status == 4 and not r.result.success, r.result.message  # SUCCEEDED
+        assert list(r.result.skills) == NOMINAL, r.result.skills
+        assert "dry run, nothing sent to the arm" in r.result.message, r.result.message
+        c.spin(lambda: len(paths) >= 3, 10, "three paths")
+        assert all(p.header.frame_id == "panda_link0" and p.poses for p in paths)
+        # At sigma 0 the reach ends on the handle, and the arm did not move nor was sent a pose.
+        end, handle = paths[0].poses[-1].pose.position, world[-1].state[11:14]
+        assert math.dist((end.x, end.y, end.z), handle) < 0.03, (end, handle)
+        assert held(c) < 0.002 and not sent
+        # The arm moved off (by the peer): no precondition holds, and the dry run names the
+        # learned recovery of the failure mode, planned from where the arm is.
+        here = poses[-1].pose
+        move = c.node.create_publisher(PoseStamped, EQUILIBRIUM, RELIABLE)
+        target = PoseStamped(pose=here)
+        target.header.frame_id = "panda_link0"
+        target.pose.position.x += 0.1
+        target.pose.position.z -= 0.15
+        for _ in range(100):
+            move.publish(target)
+            c.pause(0.02)
+        c.node.destroy_publisher(move)
+        c.pause(0.5)
+        sent.clear()
+        paths.clear()
+        feedback = []
+        r = c.run(ExecuteTask.Goal(strategy="learned", reset=False),
+                  lambda m: feedback.append(m.feedback))
+        assert r.status == 4, r.result.message
+        assert r.result.skills[0].startswith("recovery (") and r.result.recoveries, r.result.skills
+        assert list(r.result.skills[1:]) == NOMINAL[int(r.result.recoveries[0][1:-1].split(",")[1]):]
+        assert feedback[0].failure_mode >= 0 and "the learned recovery" in feedback[0].reason
+        c.spin(lambda: len(paths) >= len(r.result.skills), 10, "the paths")
+        start, at = paths[0].poses[0].pose.position, poses[-1].pose.position
+        assert math.dist((start.x, start.y, start.z), (at.x, at.y, at.z)) < 0.02
+        assert held(c) < 0.002 and not sent
 
 
 def test_targets_beyond_the_limits_are_refused_and_the_arm_holds(ros_domain, tmp_path):

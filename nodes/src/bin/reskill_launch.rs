@@ -48,6 +48,11 @@ struct Args {
     /// detector; to compare the two.
     #[arg(long, conflicts_with = "no_sim")]
     door_sensing: bool,
+    /// The executor plans goals instead of running them (config/dry-run.yaml): each skill's
+    /// waypoints on /reskill/planned_path (nav_msgs/Path) and the recovery it would choose in
+    /// the goal's feedback and result; the arm is sent nothing.
+    #[arg(long, conflicts_with_all = ["evaluate", "train"])]
+    dry_run: bool,
     /// Seconds to wait for the set to be up and matched (with --no-sim, for the cell too:
     /// franka_ros2's state topics, a controller on the equilibrium pose, the handle detector).
     #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
@@ -77,6 +82,9 @@ fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
     }
     if args.no_sim {
         params.push(config.join("no-sim.yaml"));
+    }
+    if args.dry_run {
+        params.push(config.join("dry-run.yaml"));
     }
     params.extend(args.params);
     let opts = Options {

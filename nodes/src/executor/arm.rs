@@ -2,10 +2,11 @@
 //! symbolic state, failure mode), and runs one goal's episode at a time on it, skill by skill,
 //! as the strategy's policy chooses.
 
+use super::plan::Planner;
 use super::preflight::Preflight;
 use super::{EXECUTOR_STREAM, HOLD_STEP, Job, Report, event_of, facts};
 use crate::bag::episode::EpisodeBags;
-use crate::franka::{FrankaRobot, GraspCheck, Limits, Names};
+use crate::franka::{FrankaRobot, GraspCheck, Limits, MinRates, Names};
 use crate::ros;
 use crate::ros::model_watch::{advertise, subscribe};
 use crate::ros::params::{Get, Values};
@@ -16,6 +17,7 @@ use reskill::robot::hardware::{Robot, RobotError};
 use reskill::robot::kinematics::Joints;
 use reskill::robot::task::Task;
 use reskill::robot::world::WorldState;
+use reskill_msgs::nav_msgs::Path;
 use reskill_msgs::reskill_msgs::{
     Belief, ExecuteTaskFeedback, ExecuteTaskGoal, ExecuteTaskResult, FailureMode, ResetEpisode,
     ResetEpisodeRequest, ResetEpisodeResponse, SkillEvent, SymbolicState,
@@ -63,6 +65,16 @@ pub(super) struct Arm {
     home_gripper: bool,
     /// The pre-flight passed (and the gripper was homed): from the first task that ran.
     ready: bool,
+    /// A dry run's plans go here, and nothing to the arm.
+    dry_run: Option<DryRun>,
+}
+
+/// What a dry run needs: where the plans go, and the limits they are checked against.
+struct DryRun {
+    paths: Publisher<Path>,
+    topic: String,
+    limits: Limits,
+    frame: String,
 }
 
 /// A judged belief: the belief, the monitor's symbolic state and, on a failure, the mode.
@@ -72,8 +84,39 @@ struct Judged {
     mode: Option<FailureMode>,
 }
 
+impl Judged {
+    /// What `policy` chooses on this judgement of `state`.
+    fn choice(&self, policy: &mut Policy, state: &WorldState) -> Result<Choice, Halt> {
+        let applicable = self
+            .symbolic
+            .as_ref()
+            .and_then(|s| usize::try_from(s.applicable_skill).ok());
+        let mode = self.mode.as_ref().map_or(0, |m| m.mode.max(0) as usize);
+        policy
+            .next(state, applicable, || mode)
+            .map_err(|e| Halt::Failed(format!("the model's skill graph: {e}")))
+    }
+
+    /// The goal's feedback on `skill`, chosen for `reason` on this judgement.
+    fn feedback(&self, skill: &str, reason: String) -> Box<ExecuteTaskFeedback> {
+        let mode = self.mode.as_ref();
+        Box::new(ExecuteTaskFeedback {
+            skill: skill.to_string(),
+            reason,
+            symbolic_state: self.symbolic.clone().unwrap_or_default(),
+            failure_mode: mode.map_or(-1, |m| m.mode),
+            posterior: mode.map_or(vec![], |m| m.posterior.clone()),
+        })
+    }
+}
+
 impl Arm {
-    pub(super) fn new(node: &mut Node, values: &Values, task: Task) -> anyhow::Result<Self> {
+    pub(super) fn new(
+        node: &mut Node,
+        context: ros2_client::Context,
+        values: &Values,
+        task: Task,
+    ) -> anyhow::Result<Self> {
         let names = Names {
             arm_id: values.string("arm_id"),
             joint_states: values.string("joint_states_topic"),
@@ -96,8 +139,30 @@ impl Arm {
             limits.workspace_max.as_slice()
         );
         let grasp = GraspCheck::handle(&task.handle, values.double("grasp_epsilon"));
-        let robot = FrankaRobot::new(node, &names, limits, grasp)?;
-        let preflight = Preflight::new(node, names, values.string("handle_pose_topic"))?;
+        let dry_run = match values.boolean("dry_run") {
+            false => None,
+            true => {
+                let topic = values.string("planned_path_topic");
+                Some(DryRun {
+                    paths: advertise(node, &topic, Path::type_name(), ros::reliable(100))?,
+                    topic,
+                    limits: limits.clone(),
+                    frame: format!("{}_link0", names.arm_id),
+                })
+            }
+        };
+        let robot = FrankaRobot::new(node, &names, limits, grasp, dry_run.is_none())?;
+        let rates = MinRates {
+            arm: values.double("min_state_rate"),
+            gripper: values.double("min_gripper_rate"),
+        };
+        let preflight = Preflight::new(
+            node,
+            context,
+            names,
+            values.string("handle_pose_topic"),
+            rates,
+        )?;
         let qos = ros::reliable(1000);
         let beliefs = subscribe(
             node,
@@ -151,6 +216,7 @@ impl Arm {
             preflight,
             home_gripper: values.boolean("home_gripper"),
             ready: false,
+            dry_run,
         })
     }
 
@@ -259,13 +325,16 @@ impl Arm {
                 Halt::Failed(format!("{e}: is the arm (reskill_sim or franka_ros2) up?"))
             })?;
         }
+        if self.dry_run.is_some() {
+            return self.plan(job, reports, result, &mut policy, &mut rng);
+        }
         self.robot.hold();
         self.drain_judgements();
         self.event(SkillEvent::KIND_TASK, job.strategy.name(), true, -1, -1, "");
         let mut actions = 0u32;
         let mut open_loop_belief = None;
         let message = loop {
-            let judged = self.judged(actions, job, model.is_some())?;
+            let judged = self.judged(Some(actions), job, model.is_some())?;
             let state = WorldState(judged.belief.state);
             if state.hinge_angle() >= self.task.scene.door.success_angle {
                 result.success = true;
@@ -281,24 +350,10 @@ impl Arm {
             if job.strategy == Strategy::OpenLoop {
                 open_loop_belief = Some(belief);
             }
-            let applicable = judged
-                .symbolic
-                .as_ref()
-                .and_then(|s| usize::try_from(s.applicable_skill).ok());
-            let mode = judged.mode.as_ref();
-            let choice = policy
-                .next(&state, applicable, || {
-                    mode.map_or(0, |m| m.mode.max(0) as usize)
-                })
-                .map_err(|e| Halt::Failed(format!("the model's skill graph: {e}")))?;
+            let choice = judged.choice(&mut policy, &state)?;
             let name = choice.skill_name(&self.task);
-            let _ = reports.send(Report::Feedback(Box::new(ExecuteTaskFeedback {
-                skill: name.clone(),
-                reason: policy.reason(&choice, &self.task),
-                symbolic_state: judged.symbolic.clone().unwrap_or_default(),
-                failure_mode: mode.map_or(-1, |m| m.mode),
-                posterior: mode.map_or(vec![], |m| m.posterior.clone()),
-            })));
+            let reason = policy.reason(&choice, &self.task);
+            let _ = reports.send(Report::Feedback(judged.feedback(&name, reason)));
             let (kind, mode_id, target) = match &choice {
                 Choice::Stop(why) => break why.clone(),
                 Choice::Recovery { mode, target, .. } => {
@@ -347,7 +402,12 @@ impl Arm {
         if !found.is_empty() {
             return Err(Halt::Failed(format!("pre-flight: {}", found.join("; "))));
         }
-        if self.home_gripper {
+        if self.dry_run.is_some() {
+            let _ = reports.send(Report::Log(
+                LogLevel::Info,
+                "pre-flight passed; a dry run leaves the gripper as it is".into(),
+            ));
+        } else if self.home_gripper {
             self.robot.home()?;
             let _ = reports.send(Report::Log(
                 LogLevel::Info,
@@ -359,6 +419,83 @@ impl Arm {
         }
         self.ready = true;
         Ok(())
+    }
+
+    /// The dry run of a goal: the choice the strategy makes on the belief now and the nominal
+    /// skills that would follow it, each planned from where the last one ends and published as
+    /// a path; the arm is sent nothing. A plan the arm's limits would refuse aborts the goal.
+    fn plan(
+        &mut self,
+        job: &Job,
+        reports: &Sender<Report>,
+        result: &mut ExecuteTaskResult,
+        policy: &mut Policy,
+        rng: &mut impl rand::Rng,
+    ) -> Result<String, Halt> {
+        let judged = self.judged(None, job, job.model.is_some())?;
+        let state = WorldState(judged.belief.state);
+        if state.hinge_angle() >= self.task.scene.door.success_angle {
+            return Ok("dry run: the door is open already, so there is nothing to plan".into());
+        }
+        let belief = self.task.belief(state);
+        let choice = judged.choice(policy, &state)?;
+        let reason = policy.reason(&choice, &self.task);
+        let skills = self.task.skills.nominal.len();
+        let then = match &choice {
+            Choice::Stop(why) => return Ok(format!("dry run: the strategy stops: {why}")),
+            Choice::Nominal(j) | Choice::Retry(j) => j + 1..skills,
+            Choice::Recovery { target, .. } => *target..skills,
+            Choice::RecoverToPrev(j) => *j..skills,
+            Choice::RecoverToStart => 0..skills,
+        };
+        if let Choice::Recovery { mode, target, .. } = &choice {
+            result.recoveries.push(format!("({mode}, {target})"));
+        }
+        let dry = self.dry_run.as_ref().expect("a dry run");
+        let start_ns = self.robot.now_ns();
+        let mut planner = Planner::new(
+            &dry.limits,
+            self.robot.tcp_pose(),
+            self.robot.joints(),
+            self.robot.gripper_width(),
+        );
+        let mut poses = 0;
+        let mut refusal = None;
+        for (k, choice) in std::iter::once(choice)
+            .chain(then.map(Choice::Nominal))
+            .enumerate()
+        {
+            let Ok(()) = policy.run(&choice, &self.task, &mut planner, &belief, rng);
+            let (path, refused) = planner.take_path(&dry.frame, start_ns);
+            let name = choice.skill_name(&self.task);
+            poses += path.poses.len();
+            if dry.paths.publish(path).is_err() {
+                return Err(Halt::Failed(format!(
+                    "the path of {name} could not be published"
+                )));
+            }
+            let why = match k {
+                0 => reason.clone(),
+                _ => "planned as if the skills before it succeed".into(),
+            };
+            let _ = reports.send(Report::Feedback(judged.feedback(&name, why)));
+            if refusal.is_none() {
+                refusal = refused.map(|(t, why)| format!("{name}, {t:.2} s into the plan: {why}"));
+            }
+            result.skills.push(name);
+        }
+        let plan = format!(
+            "dry run, nothing sent to the arm: {} ({reason}); {} paths of {poses} poses on {}",
+            result.skills.join(", "),
+            result.skills.len(),
+            dry.topic
+        );
+        match refusal {
+            Some(why) => Err(Halt::Failed(format!(
+                "{plan}; the arm would refuse it at {why}"
+            ))),
+            None => Ok(plan),
+        }
     }
 
     /// Starts the goal's sim episode and waits for the arm's state from its start.
@@ -412,15 +549,14 @@ impl Arm {
         while let Ok(Some(_)) = self.failure_modes.take() {}
     }
 
-    /// The first belief after `actions` robot actions that the protocol decides on, judged by
-    /// the monitor (when `judge`) and, on a failure, the classifier, with the job's model. The
-    /// arm holds its target while they come.
-    fn judged(&mut self, actions: u32, job: &Job, judge: bool) -> Result<Judged, Halt> {
+    /// The first belief after `actions` robot actions that the protocol decides on (any belief
+    /// from now on, if `None`), judged by the monitor (when `judge`) and, on a failure, the
+    /// classifier, with the job's model. The arm holds its target while they come.
+    fn judged(&mut self, actions: Option<u32>, job: &Job, judge: bool) -> Result<Judged, Halt> {
         let after = self.robot.now_ns();
-        let needed = if self.protocol {
-            4u64.saturating_pow(actions).min(self.max_observations)
-        } else {
-            1
+        let needed = match actions {
+            Some(n) if self.protocol => 4u64.saturating_pow(n).min(self.max_observations),
+            _ => 1,
         };
         let sha = job.model.as_ref().map(|m| m.info.sha256.as_str());
         let deadline = Instant::now() + self.timeout;
@@ -434,7 +570,7 @@ impl Arm {
             while belief.is_none()
                 && let Ok(Some((b, _))) = self.beliefs.take()
             {
-                if b.actions == actions
+                if actions.is_none_or(|n| b.actions == n)
                     && u64::from(b.observations) >= needed
                     && b.header.stamp.to_nanos() >= after
                 {
@@ -494,8 +630,9 @@ impl Arm {
             "symbolic state" => "reskill_precondition_monitor (with the same model)",
             _ => "reskill_failure_classifier (with the same model)",
         };
+        let after = actions.map_or(String::new(), |n| format!(" after {n} actions"));
         Err(Halt::Failed(format!(
-            "no {waiting} after {actions} actions within {:?}: is {from} running?",
+            "no {waiting}{after} within {:?}: is {from} running?",
             self.timeout
         )))
     }

@@ -72,7 +72,7 @@ fn poll<T>(what: &str, mut f: impl FnMut() -> Option<T>) -> anyhow::Result<T> {
 impl SimEpisodes {
     /// A client whose grasps are judged by `grasp`.
     pub fn new(node: &mut Node, grasp: GraspCheck) -> anyhow::Result<Self> {
-        let robot = FrankaRobot::new(node, &Names::default(), Limits::default(), grasp)?;
+        let robot = FrankaRobot::new(node, &Names::default(), Limits::default(), grasp, true)?;
         let reset = node
             .create_client(
                 ServiceMapping::Enhanced,

@@ -11,8 +11,12 @@
 //! loop serves the action (cancel, results) and the model. Cancel stops the arm where it is:
 //! the next control step holds the measured pose instead of the skill's next target. Before its
 //! first task the executor checks the cell (`preflight`) and homes the gripper.
+//!
+//! With `dry_run` (`--dry-run`) a goal is planned instead (`plan`): the strategy's choice on the
+//! belief now and the nominal skills after it, published as paths; nothing is sent to the arm.
 
 mod arm;
+mod plan;
 mod preflight;
 
 use arm::Arm;
@@ -131,6 +135,25 @@ pub fn declared() -> Vec<Declared> {
             default: Boolean(true),
             check: params::any,
         },
+        // Half the skills' 50 Hz control rate: slower, control steps merge as they wait on state.
+        Declared {
+            name: "min_state_rate",
+            default: Double(25.0),
+            check: params::positive,
+        },
+        Declared {
+            name: "min_gripper_rate",
+            default: Double(10.0),
+            check: params::positive,
+        },
+        // A dry run plans each goal's skills and publishes them as paths; the arm and the
+        // gripper are sent nothing.
+        Declared {
+            name: "dry_run",
+            default: Boolean(false),
+            check: params::any,
+        },
+        params::ros_name("planned_path_topic", "/reskill/planned_path"),
     ]
 }
 
@@ -161,6 +184,8 @@ pub struct ExecutorNode {
     equilibrium_topic: String,
     /// Whether goals may reset a sim episode (a reset service is named).
     resettable: bool,
+    /// Goals are planned, not run (`dry_run`).
+    dry_run: bool,
     goals: Goals<ExecuteTask>,
     jobs: Sender<Job>,
     reports: Receiver<Report>,
@@ -173,7 +198,7 @@ impl ExecutorNode {
         let task = params::task(&values, &values.string("handle"))?;
         let mut shell = Shell::new(NODE, &values)?;
         let goals = Goals::new(&mut shell.node, &values.string("action"))?;
-        let arm = Arm::new(&mut shell.node, &values, task)?;
+        let arm = Arm::new(&mut shell.node, shell.context.clone(), &values, task)?;
         ros::spin(&mut shell.node)?;
         let (jobs, job_rx) = channel();
         let (report_tx, reports) = channel();
@@ -187,6 +212,7 @@ impl ExecutorNode {
             default_max_skills: values.integer("max_skills") as u32,
             equilibrium_topic: values.string("equilibrium_pose_topic"),
             resettable: !values.string("reset_service").is_empty(),
+            dry_run: values.boolean("dry_run"),
         };
         me.shell.say_model(
             "executing",
@@ -316,9 +342,12 @@ impl ExecutorNode {
             return Err("sigma is NaN".into());
         }
         if !goal.bag.is_empty() {
+            if self.dry_run {
+                return Err("bag: a dry run runs no episode to record".into());
+            }
             check_bag(Path::new(&goal.bag))?;
         }
-        if self.shell.node.subscription_count(&self.equilibrium_topic) == 0 {
+        if !self.dry_run && self.shell.node.subscription_count(&self.equilibrium_topic) == 0 {
             return Err(format!(
                 "pre-flight: no controller subscribes to {}, so the arm would not follow the skills (is the Cartesian impedance controller loaded and active?)",
                 self.equilibrium_topic

@@ -137,6 +137,29 @@ pub fn name(full: &str) -> anyhow::Result<Name> {
     Name::new(ns, base).map_err(|e| anyhow::anyhow!("ROS name {full}: {e:?}"))
 }
 
+/// The ROS types (`package/msg/Name`) that `context`'s discovery has seen published on `topic`.
+pub fn published_types(context: &Context, topic: &str) -> Vec<String> {
+    let dds_topic = format!("rt{topic}");
+    let mut types: Vec<String> = context
+        .domain_participant()
+        .discovered_writers()
+        .into_iter()
+        .filter(|w| w.publication_topic_data.topic_name == dds_topic)
+        .map(|w| ros_type_name(&w.publication_topic_data.type_name))
+        .collect();
+    types.sort();
+    types.dedup();
+    types
+}
+
+/// `package/msg/Name` for DDS's `package::msg::dds_::Name_` (other names as they are).
+fn ros_type_name(dds: &str) -> String {
+    dds.strip_suffix('_')
+        .map(|s| s.replacen("::dds_::", "::", 1))
+        .filter(|s| s.split("::").count() == 3)
+        .map_or(dds.to_string(), |s| s.replace("::", "/"))
+}
+
 /// The wall clock (ns since the epoch), as DDS stamps a sample's source timestamp.
 pub fn now_ns() -> i64 {
     std::time::SystemTime::now()
@@ -194,6 +217,15 @@ pub fn command(
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn dds_type_names_read_as_ros_ones() {
+        assert_eq!(
+            super::ros_type_name("sensor_msgs::msg::dds_::JointState_"),
+            "sensor_msgs/msg/JointState"
+        );
+        assert_eq!(super::ros_type_name("SomeVendorType"), "SomeVendorType");
+    }
+
     #[test]
     fn domains_whose_ports_reach_the_ephemeral_range_are_named() {
         let range = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range").unwrap();

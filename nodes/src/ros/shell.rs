@@ -6,12 +6,14 @@ use crate::ros;
 use crate::ros::model_watch::{self, ModelWatch};
 use crate::ros::params::{Get, Values};
 use reskill_msgs::builtin_interfaces::Time;
-use ros2_client::Node;
 use ros2_client::ros2::LogLevel;
+use ros2_client::{Context, Node};
 
 pub struct Shell {
     pub node: Node,
     pub model: ModelWatch,
+    /// The DDS context, whose discovery tells what others publish (and as which type).
+    pub context: Context,
 }
 
 impl Shell {
@@ -25,7 +27,11 @@ impl Shell {
             &values.string("model_topic"),
             &values.string("model"),
         )?;
-        Ok(Shell { node, model })
+        Ok(Shell {
+            node,
+            model,
+            context,
+        })
     }
 
     /// Says on rosout what the node does (`doing` "with the model ..."), or `without` when it
