@@ -430,6 +430,31 @@ fn training_is_the_same_whatever_the_thread_count() {
     assert_eq!(run(1), run(2));
 }
 
+/// The method's main result, on a small model: trained on the tiny profile (3 REPS queries),
+/// learned recovery opens more doors than stopping at the first failure and than the open-loop
+/// skills, paired by episode over 2 x 100 episodes with the 95 % interval above zero.
+#[test]
+fn learned_recovery_beats_no_recovery_and_open_loop() {
+    let cfg = TrainConfig::load(&tiny()).unwrap();
+    let task = task(&cfg);
+    let mut state = train::prepare(&task, &cfg).unwrap();
+    for _ in 0..cfg.allocation.budget {
+        train::run_query(&task, &mut state).unwrap();
+    }
+    let values = state.graph.value_iteration().unwrap();
+    let run = |s: Strategy| eval::run_strategy(&task, &state, &values, s, 2, 100, &|| {}).unwrap();
+    let learned = run(Strategy::Learned);
+    for other in [Strategy::NoRecovery, Strategy::OpenLoop] {
+        let p = eval::paired(&learned, &run(other));
+        assert!(
+            p.beats && p.success.n == 200,
+            "learned minus {}: {:?}",
+            other.name(),
+            p.success
+        );
+    }
+}
+
 #[test]
 fn strategies_are_paired_by_episode() {
     let cfg = TrainConfig::load(&tiny()).unwrap();
