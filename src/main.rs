@@ -131,6 +131,10 @@ enum Command {
         /// Directory for results.md, vof.svg and allocation.svg.
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
+        /// Also draw each model's skill graph (as the paper's Fig. 1) into DIR/STEM-graph.svg
+        /// and DIR/STEM-graph.dot (Graphviz), STEM the model file's name.
+        #[arg(long)]
+        graph: bool,
     },
     /// Benchmarks.
     Bench {
@@ -365,13 +369,32 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             models,
             evaluation,
             out,
+            graph,
         } => {
             let mut runs = Vec::new();
+            let mut pictures = Vec::new();
             for m in &models {
                 let model = Model::load_complete(m).map_err(InputError::from)?;
                 runs.push(reskill::results::report::Run::of(&model.state));
+                if graph {
+                    let values = model.state.graph.value_iteration().map_err(|e| {
+                        InputError::Flag(format!("{}: its skill graph: {e}", m.display()))
+                    })?;
+                    let stem = m
+                        .file_stem()
+                        .map_or("model".into(), |s| s.to_string_lossy());
+                    pictures.push((
+                        format!("{stem}-graph"),
+                        reskill::results::graph_picture::svg(&model.state, &values),
+                        reskill::results::graph_picture::dot(&model.state, &values),
+                    ));
+                }
             }
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            for (name, svg, dot) in &pictures {
+                std::fs::write(out.join(format!("{name}.svg")), svg)?;
+                std::fs::write(out.join(format!("{name}.dot")), dot)?;
+            }
             let mut md = String::from("# reskill results\n\n");
             if let Some(e) = evaluation {
                 let text = reskill::input::read_text(&e, reskill::input::EVALUATION)

@@ -220,7 +220,7 @@ fn a_killed_run_resumes_to_the_same_model_file() {
         assert!(total("by_failure_mode").0 <= 6);
     }
 
-    // The report writes the table and both plots.
+    // The report writes the table, both plots and the model's skill graph.
     let eval = dir.join("eval.json");
     std::fs::write(&eval, &o.stdout).unwrap();
     let out = dir.join("report");
@@ -233,6 +233,7 @@ fn a_killed_run_resumes_to_the_same_model_file() {
             evaluation.to_str().unwrap(),
             "--out",
             out.to_str().unwrap(),
+            "--graph",
         ])
     };
     let o = report(&eval);
@@ -262,6 +263,14 @@ fn a_killed_run_resumes_to_the_same_model_file() {
         bars.starts_with("<svg") && bars.matches("<rect x=").count() > 1,
         "{bars}"
     );
+
+    let graph = std::fs::read_to_string(out.join("a-graph.svg")).unwrap();
+    assert!(
+        graph.starts_with("<svg") && graph.contains("class=\"recovery\""),
+        "{graph}"
+    );
+    let dot = std::fs::read_to_string(out.join("a-graph.dot")).unwrap();
+    assert!(dot.starts_with("digraph skill_graph {"), "{dot}");
 
     // An evaluation file that lacks a figure is refused, naming the file and the field.
     let bad = dir.join("bad-eval.json");
