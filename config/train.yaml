@@ -26,6 +26,8 @@ clustering:             # failure modes: GMM over standardised features, number 
 recovery:
   neighbours: 3         # kNN k (paper and authors: 3)
   validation_rollouts: 10
+  residuals: true       # kNN over each REPS solution's residual from its state's template
+                        # (paper: over the parameters; measured in README)
 
 reps:                   # episodic REPS per query (authors: 0.5 / 40 / 10, stop at 0.9)
   epsilon: 0.5
@@ -47,6 +49,7 @@ allocation:
 graph:
   step_cost: 1.0
   fail_cost: 100.0         # authors: 10; 100 puts success first: a failure is worth 100 skills
+  heuristic_edges: false   # true: the allocator plans over the hand-engineered edges too
 
 evaluation:
   seeds: 2

@@ -15,10 +15,11 @@ pub struct ConfigArgs {
     pub skills: PathBuf,
 }
 
-/// Evaluate a model with the paper's protocol for every strategy: learned recovery, the
-/// paper's heuristics (retry, recover-to-prev, recover-to-start), the learned fixed-target
-/// ablations (learned-to-prev, learned-to-start), no-recovery and open-loop; learned against
-/// each other strategy paired by episode, and where each recovers.
+/// Evaluate a model with the paper's protocol for every strategy: learned recovery, learned with
+/// the heuristics as edges of its graph, the paper's heuristics (retry, recover-to-prev,
+/// recover-to-start), the learned fixed-target ablations (learned-to-prev, learned-to-start),
+/// no-recovery and open-loop; learned and learned+heuristics against each other strategy paired
+/// by episode, and where each recovers.
 #[derive(clap::Args, Debug)]
 pub struct EvaluateArgs {
     #[arg(long, value_name = "FILE")]

@@ -114,10 +114,11 @@ enum Command {
         #[command(flatten)]
         task: ConfigArgs,
     },
-    /// Evaluate a model with the paper's protocol for every strategy: learned recovery, the
-    /// paper's heuristics (retry, recover-to-prev, recover-to-start), the learned fixed-target
-    /// ablations (learned-to-prev, learned-to-start), no-recovery and open-loop; learned against
-    /// each other strategy paired by episode, and where each recovers.
+    /// Evaluate a model with the paper's protocol for every strategy: learned recovery, learned
+    /// with the heuristics as edges of its graph, the paper's heuristics (retry, recover-to-prev,
+    /// recover-to-start), the learned fixed-target ablations (learned-to-prev, learned-to-start),
+    /// no-recovery and open-loop; learned and learned+heuristics against each other strategy
+    /// paired by episode, and where each recovers.
     Evaluate(EvaluateArgs),
     /// Write the results table (Markdown) and plots (SVG): VoF against REPS queries per
     /// allocator, and the queries spent per recovery.
@@ -343,7 +344,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             bag: None,
             task: task_args,
         }) => {
-            let model = Model::load_complete(&model).map_err(InputError::from)?;
+            let model_file = model;
+            let model = Model::load_complete(&model_file).map_err(InputError::from)?;
             let state = model.state;
             let seeds = seeds.unwrap_or(state.config.evaluation.seeds);
             let episodes = episodes.unwrap_or(state.config.evaluation.episodes);
@@ -353,10 +355,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 );
             }
             let task = task(&task_args, name.as_deref().unwrap_or(&state.config.handle))?;
-            let bar = progress((seeds * episodes * Strategy::ALL.len()) as u64, json);
-            let result = eval::evaluate(&task, &state, &Strategy::ALL, seeds, episodes, &|| {
-                bar.inc(1)
-            });
+            let strategies = Strategy::runnable_on(&state);
+            if !strategies.contains(&Strategy::LearnedWithHeuristics) {
+                eprintln!(
+                    "note: learned+heuristics not evaluated: {} has no hand-engineered edges in its skill graph (train it again to have them)",
+                    model_file.display()
+                );
+            }
+            let bar = progress((seeds * episodes * strategies.len()) as u64, json);
+            let result =
+                eval::evaluate(&task, &state, &strategies, seeds, episodes, &|| bar.inc(1));
             bar.finish_and_clear();
             let result = result?;
             if json {

@@ -173,6 +173,7 @@ fn a_killed_run_resumes_to_the_same_model_file() {
     );
     let strategies = [
         "learned",
+        "learned+heuristics",
         "retry",
         "recover-to-prev",
         "recover-to-start",
@@ -192,6 +193,10 @@ fn a_killed_run_resumes_to_the_same_model_file() {
     // Learned against every other strategy over all six episodes; where each recovers, with
     // every episode whose first failure was seen counted once per mode and once per kind.
     assert_eq!(v["paired"].as_object().unwrap().len(), strategies.len() - 1);
+    assert_eq!(
+        v["paired_with_heuristics"].as_object().unwrap().len(),
+        strategies.len() - 1
+    );
     for s in &strategies[1..] {
         let p = &v["paired"][s];
         assert_eq!(p["success"]["n"].as_u64(), Some(6), "{p}");
@@ -201,7 +206,7 @@ fn a_killed_run_resumes_to_the_same_model_file() {
         assert_eq!(p["beats"].as_bool(), Some(lo > 0.0), "{s}: {p}");
     }
     assert!(v["by_failure_mode"].get("open-loop").is_none());
-    for s in &strategies[..7] {
+    for s in &strategies[..8] {
         let total = |by: &str| -> (u64, u64) {
             v[by][s]
                 .as_object()
@@ -441,27 +446,78 @@ fn training_is_the_same_whatever_the_thread_count() {
 
 /// The method's main result, on a small model: trained on the tiny profile (3 REPS queries),
 /// learned recovery opens more doors than stopping at the first failure and than the open-loop
-/// skills, paired by episode over 2 x 100 episodes with the 95 % interval above zero.
+/// skills, paired by episode over 2 x 100 episodes with the 95 % interval above zero; with the
+/// hand-engineered recoveries as edges of its graph too, so does it, and recover-to-start does
+/// not beat it.
 #[test]
 fn learned_recovery_beats_no_recovery_and_open_loop() {
-    let cfg = TrainConfig::load(&tiny()).unwrap();
+    let mut cfg = TrainConfig::load(&tiny()).unwrap();
+    // The shipped profiles' kNN, over each REPS solution's residual from its template.
+    cfg.recovery.residuals = true;
     let task = task(&cfg);
     let mut state = train::prepare(&task, &cfg).unwrap();
+    // Every failure mode has the three hand-engineered edges, each aimed where most of the
+    // mode's failures say; recover-to-start, which needs nothing of the state, recovers from
+    // most of them.
+    let g = &state.graph;
+    assert_eq!(g.heuristics.len(), g.failure_modes());
+    for (m, edges) in g.heuristics.iter().enumerate() {
+        let names: Vec<_> = edges.iter().map(|e| e.heuristic.name()).collect();
+        assert_eq!(
+            names,
+            ["recover-to-start", "recover-to-prev", "retry"],
+            "f{m}"
+        );
+        let failed: Vec<usize> = state
+            .members(m)
+            .iter()
+            .map(|&i| state.discovery.failures[i].after_skill)
+            .collect();
+        let most = (0..3).max_by_key(|&i| (failed.iter().filter(|&&f| f == i).count(), 3 - i));
+        assert_eq!(
+            edges[2].target,
+            most.unwrap() + 1,
+            "f{m}: retry aims after the failed skill"
+        );
+        assert_eq!(
+            edges[1].target,
+            most.unwrap(),
+            "f{m}: recover-to-prev aims at it"
+        );
+        assert_eq!(edges[0].target, 0);
+        assert!(edges[0].q >= 0.8, "f{m}: {edges:?}");
+    }
     for _ in 0..cfg.allocation.budget {
         train::run_query(&task, &mut state).unwrap();
     }
-    let values = state.graph.value_iteration().unwrap();
-    let run = |s: Strategy| eval::run_strategy(&task, &state, &values, s, 2, 100, &|| {}).unwrap();
+    let run = |s: Strategy| eval::run_strategy(&task, &state, s, 2, 100, &|| {}).unwrap();
     let learned = run(Strategy::Learned);
+    let with_heuristics = run(Strategy::LearnedWithHeuristics);
     for other in [Strategy::NoRecovery, Strategy::OpenLoop] {
-        let p = eval::paired(&learned, &run(other));
-        assert!(
-            p.beats && p.success.n == 200,
-            "learned minus {}: {:?}",
-            other.name(),
-            p.success
-        );
+        let o = run(other);
+        for (base, outcomes) in [
+            (Strategy::Learned, &learned),
+            (Strategy::LearnedWithHeuristics, &with_heuristics),
+        ] {
+            let p = eval::paired(outcomes, &o);
+            assert!(
+                p.beats && p.success.n == 200,
+                "{} minus {}: {:?}",
+                base.name(),
+                other.name(),
+                p.success
+            );
+        }
     }
+    // With the hand-engineered recoveries as edges of the graph, the strongest heuristic
+    // (recover-to-start, which opens nearly every door here) does not beat it.
+    let p = eval::paired(&with_heuristics, &run(Strategy::RecoverToStart));
+    let [_, hi] = p.success.ci95.unwrap();
+    assert!(
+        hi >= 0.0,
+        "learned+heuristics minus recover-to-start: {:?}",
+        p.success
+    );
 }
 
 #[test]
@@ -469,8 +525,7 @@ fn strategies_are_paired_by_episode() {
     let cfg = TrainConfig::load(&tiny()).unwrap();
     let task = task(&cfg);
     let state = train::prepare(&task, &cfg).unwrap();
-    let values = state.graph.value_iteration().unwrap();
-    let run = |s: Strategy| eval::run_strategy(&task, &state, &values, s, 2, 4, &|| {}).unwrap();
+    let run = |s: Strategy| eval::run_strategy(&task, &state, s, 2, 4, &|| {}).unwrap();
     // Run twice, a strategy meets the same episodes: its paired difference is exactly zero.
     let learned = run(Strategy::Learned);
     let p = eval::paired(&learned, &run(Strategy::Learned));
@@ -495,22 +550,29 @@ fn strategies_are_paired_by_episode() {
 /// the failure mode and the untrained recoveries when none is left, never a dead end.
 #[test]
 fn an_untrained_recovery_is_never_chosen() {
+    use reskill::method::graph::Edge;
     use reskill::results::policy::{Choice, Policy, Strategy};
     use reskill::robot::world::{self, WorldState};
     let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bags/model.json");
     let mut state = Model::load(&file).unwrap().state;
-    let values = state.graph.value_iteration().unwrap();
+    let values = Strategy::Learned
+        .graph(&state.graph)
+        .value_iteration()
+        .unwrap();
     let (m, best) = values
         .best_recovery
         .iter()
         .enumerate()
-        .find_map(|(m, j)| j.map(|j| (m, j)))
+        .find_map(|(m, e)| match e {
+            Some(Edge::Learned(j)) => Some((m, *j)),
+            _ => None,
+        })
         .expect("the sample model recovers from some failure mode");
     let mut failure = WorldState([0.0; world::DIM]);
     failure.0[world::TCP..world::TCP + 3].copy_from_slice(&[0.5, 0.0, 0.8]);
     failure.0[world::HANDLE..world::HANDLE + 3].copy_from_slice(&[0.6, 0.0, 0.8]);
     let choose = |state: &reskill::method::train::TrainingState| {
-        let mut policy = Policy::new(Strategy::Learned, Some((state, &values)), 3).unwrap();
+        let mut policy = Policy::new(Strategy::Learned, Some(state), 3).unwrap();
         assert!(matches!(
             policy.next(&failure, Some(0), || m).unwrap(),
             Choice::Nominal(0)

@@ -517,11 +517,10 @@ pub fn evaluate(
         skills,
         handle,
     };
-    let values = state.graph.value_iteration()?;
     let client = set.client::<ExecuteTask>("/reskill/execute_task")?;
     let mut judge = Judge::new(&mut set.node)?;
     let mut out = Vec::new();
-    for strategy in Strategy::ALL {
+    for strategy in Strategy::runnable_on(state) {
         let started = Instant::now();
         let mut nodes = Vec::new();
         let mut opened = Vec::new();
@@ -566,8 +565,7 @@ pub fn evaluate(
         }
         let through_nodes = started.elapsed().as_secs_f64();
         let started = Instant::now();
-        let in_process =
-            eval::run_strategy(&task, state, &values, strategy, seeds, episodes, &|| {})?;
+        let in_process = eval::run_strategy(&task, state, strategy, seeds, episodes, &|| {})?;
         let c = Compared {
             strategy,
             nodes,

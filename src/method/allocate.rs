@@ -334,7 +334,9 @@ impl Allocator {
                     recorded: q,
                 });
             }
-            if q < retire_at {
+            // A failure mode a hand-engineered edge of the graph already recovers from needs no
+            // learning.
+            if q < retire_at && graph.best_heuristic_q(m) < retire_at {
                 active.push((record, q));
             }
         }
@@ -417,6 +419,8 @@ impl Allocator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::method::graph::HeuristicEdge;
+    use crate::method::heuristics::Heuristic;
 
     const EPS: f64 = 1e-9;
     const META: Allocator = Allocator::MetaReSkill {
@@ -435,6 +439,7 @@ mod tests {
             failure_sizes: sizes.to_vec(),
             step_cost: 1.0,
             fail_cost: 10.0,
+            heuristics: vec![],
         }
     }
 
@@ -491,6 +496,33 @@ mod tests {
         );
         let picks = run(&META, &g, &mut s, 4, |_| 0.0);
         assert_eq!(picks, vec![(0, 1), (1, 0), (1, 1), (0, 0)]);
+    }
+
+    #[test]
+    fn a_failure_mode_a_hand_engineered_edge_recovers_from_gets_no_query() {
+        let mut g = graph([[Some(0.0), Some(0.0)], [Some(0.0), Some(0.0)]], [1.0, 1.0]);
+        let retry = |q| HeuristicEdge {
+            heuristic: Heuristic::Retry,
+            target: 1,
+            q,
+        };
+        g.heuristics = vec![vec![retry(1.0)], vec![retry(0.5)]];
+        let (mut s, g) = trained(
+            &[
+                ((0, 0), &[0.0]),
+                ((0, 1), &[0.0]),
+                ((1, 0), &[0.0]),
+                ((1, 1), &[0.0]),
+            ],
+            g,
+        );
+        let picks = run(&META, &g, &mut s, 6, |_| 0.0);
+        assert!(picks.iter().all(|r| r.0 == 1), "{picks:?}");
+        // Without the edge f_0's recoveries are trained too.
+        let mut g = g.without_heuristics();
+        g.heuristics = vec![vec![retry(0.98)], vec![retry(0.5)]];
+        let picks = run(&META, &g, &mut s, 6, |_| 0.0);
+        assert!(picks.iter().any(|r| r.0 == 0), "{picks:?}");
     }
 
     #[test]

@@ -5,8 +5,11 @@
 //! States: preconditions rho_0..rho_{k-1} and the goal rho_k (value 0), failure modes
 //! f_0..f_{m-1}, and an absorbing Fail state (value -c_fail). Nominal skill i runs from rho_i and
 //! on success reaches rho_{i+1}; on failure the world lands in failure mode m with probability
-//! p[i][m]. A recovery (m, j) runs from f_m towards rho_j and on failure ends in Fail.
+//! p[i][m]. A recovery (m, j) runs from f_m towards rho_j and on failure ends in Fail. Besides the
+//! learned recoveries, a failure mode can have hand-engineered ones as edges (each aimed at one
+//! precondition, with its own validated q): value iteration then chooses among all of them.
 
+use crate::method::heuristics::Heuristic;
 use serde::{Deserialize, Serialize};
 
 /// Value iteration stops once no value changes by more than this in one sweep.
@@ -41,6 +44,15 @@ pub enum GraphError {
     #[error("recovery ({m}, {j}) does not exist in the skill graph")]
     NoSuchRecovery { m: usize, j: usize },
     #[error(
+        "`heuristics[{m}]` aims {heuristic} at precondition {target}: the graph has {targets} (the goal included)"
+    )]
+    NoSuchTarget {
+        m: usize,
+        heuristic: &'static str,
+        target: usize,
+        targets: usize,
+    },
+    #[error(
         "value iteration did not converge after {sweeps} sweeps (last change {change}): a cycle of recoveries never reaches the goal or Fail"
     )]
     NotConverged { sweeps: usize, change: f64 },
@@ -62,6 +74,28 @@ pub struct SkillGraph {
     pub step_cost: f64,
     /// Penalty of ending in Fail.
     pub fail_cost: f64,
+    /// The hand-engineered recoveries out of each failure mode: one list per failure mode, or
+    /// none at all (a graph of learned recoveries only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub heuristics: Vec<Vec<HeuristicEdge>>,
+}
+
+/// A hand-engineered recovery as an edge: from its failure mode towards precondition `target`,
+/// with success q validated on the discovered failures as a learned recovery's is.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HeuristicEdge {
+    pub heuristic: Heuristic,
+    pub target: usize,
+    pub q: f64,
+}
+
+/// An edge out of a failure mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum Edge {
+    /// The learned recovery to precondition j.
+    Learned(usize),
+    /// A hand-engineered recovery.
+    Heuristic(Heuristic),
 }
 
 /// The solved values and the high-level policy at failure modes.
@@ -71,9 +105,9 @@ pub struct Values {
     pub precondition: Vec<f64>,
     /// V(f_m).
     pub failure_mode: Vec<f64>,
-    /// The target j of the best recovery from each failure mode (ties: the lowest j); `None`
-    /// when the failure mode has no recovery.
-    pub best_recovery: Vec<Option<usize>>,
+    /// The best recovery from each failure mode (ties: a hand-engineered one, then the lowest
+    /// j); `None` when the failure mode has no recovery.
+    pub best_recovery: Vec<Option<Edge>>,
 }
 
 fn check_probability(entry: impl FnOnce() -> String, value: f64) -> Result<(), GraphError> {
@@ -174,6 +208,27 @@ impl SkillGraph {
                 }
             }
         }
+        if !self.heuristics.is_empty() {
+            check_len(
+                "heuristics".into(),
+                self.heuristics.len(),
+                m,
+                "failure mode",
+            )?;
+        }
+        for (f, edges) in self.heuristics.iter().enumerate() {
+            for (e, edge) in edges.iter().enumerate() {
+                if edge.target > k {
+                    return Err(GraphError::NoSuchTarget {
+                        m: f,
+                        heuristic: edge.heuristic.name(),
+                        target: edge.target,
+                        targets: k + 1,
+                    });
+                }
+                check_probability(|| format!("heuristics[{f}][{e}].q"), edge.q)?;
+            }
+        }
         for (f, &size) in self.failure_sizes.iter().enumerate() {
             check_nonnegative(&format!("failure_sizes[{f}]"), size)?;
         }
@@ -193,20 +248,53 @@ impl SkillGraph {
         -self.step_cost + q * pre[i + 1] + (1.0 - q) * failed
     }
 
-    /// Bellman backup of a failure mode: the best recovery (lowest j on ties), or Fail if none.
-    fn failure_backup(&self, f: usize, pre: &[f64]) -> (f64, Option<usize>) {
-        let mut best: Option<(f64, usize)> = None;
-        for (j, q) in self.recovery_success[f].iter().enumerate() {
-            if let Some(q) = *q {
-                let v = -self.step_cost + q * pre[j] - (1.0 - q) * self.fail_cost;
-                if best.is_none_or(|(b, _)| v > b) {
-                    best = Some((v, j));
-                }
+    /// The edges out of failure mode `f`: its hand-engineered recoveries first, in their order
+    /// (a known motion wins a tie), then the learned ones by target.
+    pub fn edges(&self, f: usize) -> impl Iterator<Item = (Edge, usize, f64)> + '_ {
+        let mut heuristics: Vec<_> = self.heuristics.get(f).into_iter().flatten().collect();
+        heuristics.sort_by_key(|h| h.heuristic);
+        heuristics
+            .into_iter()
+            .map(|h| (Edge::Heuristic(h.heuristic), h.target, h.q))
+            .chain(
+                self.recovery_success[f]
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(j, q)| q.map(|q| (Edge::Learned(j), j, q))),
+            )
+    }
+
+    /// Bellman backup of a failure mode: the best recovery (the first of `edges` on ties), or
+    /// Fail if none.
+    fn failure_backup(&self, f: usize, pre: &[f64]) -> (f64, Option<Edge>) {
+        let mut best: Option<(f64, Edge)> = None;
+        for (edge, j, q) in self.edges(f) {
+            let v = -self.step_cost + q * pre[j] - (1.0 - q) * self.fail_cost;
+            if best.is_none_or(|(b, _)| v > b) {
+                best = Some((v, edge));
             }
         }
         match best {
-            Some((v, j)) => (v, Some(j)),
+            Some((v, edge)) => (v, Some(edge)),
             None => (-self.fail_cost, None),
+        }
+    }
+
+    /// The highest q of a hand-engineered recovery from failure mode `f` (0 without one).
+    pub fn best_heuristic_q(&self, f: usize) -> f64 {
+        self.heuristics
+            .get(f)
+            .into_iter()
+            .flatten()
+            .map(|h| h.q)
+            .fold(0.0, f64::max)
+    }
+
+    /// The graph of the learned recoveries alone.
+    pub fn without_heuristics(&self) -> SkillGraph {
+        SkillGraph {
+            heuristics: vec![],
+            ..self.clone()
         }
     }
 
@@ -283,15 +371,24 @@ impl SkillGraph {
         }
     }
 
-    /// Takes recovery (m, j) out of the graph (what the executor does once it has seen that
-    /// recovery fail in an episode); a recovery that is not there leaves the graph as it is.
-    pub fn remove_recovery(&mut self, m: usize, j: usize) {
-        if let Some(slot) = self
-            .recovery_success
-            .get_mut(m)
-            .and_then(|row| row.get_mut(j))
-        {
-            *slot = None;
+    /// Takes a recovery out of failure mode `m` (what the executor does once it has seen that
+    /// recovery fail in an episode); one that is not there leaves the graph as it is.
+    pub fn remove_recovery(&mut self, m: usize, edge: Edge) {
+        match edge {
+            Edge::Learned(j) => {
+                if let Some(slot) = self
+                    .recovery_success
+                    .get_mut(m)
+                    .and_then(|row| row.get_mut(j))
+                {
+                    *slot = None;
+                }
+            }
+            Edge::Heuristic(h) => {
+                if let Some(edges) = self.heuristics.get_mut(m) {
+                    edges.retain(|e| e.heuristic != h);
+                }
+            }
         }
     }
 }
@@ -312,6 +409,7 @@ mod tests {
             failure_sizes: vec![1.0],
             step_cost: 1.0,
             fail_cost: 10.0,
+            heuristics: vec![],
         }
     }
 
@@ -327,7 +425,7 @@ mod tests {
         assert!((v.precondition[1] + 4.0).abs() < EPS);
         assert!((v.precondition[0] + 5.4).abs() < EPS);
         assert_eq!(v.precondition[2], 0.0);
-        assert_eq!(v.best_recovery, vec![Some(2)]);
+        assert_eq!(v.best_recovery, vec![Some(Edge::Learned(2))]);
     }
 
     #[test]
@@ -336,14 +434,75 @@ mod tests {
         // it is removed only f0 -> rho1 (q 0.6) is left:
         //   f = -1 + 0.6 b - 0.4 * 10,  b = -1 + 0.5 f  =>  f = -5.6 + 0.3 f = -8.
         let mut g = chain(vec![None, Some(0.6), Some(0.5)]);
-        assert_eq!(g.value_iteration().unwrap().best_recovery, vec![Some(2)]);
-        g.remove_recovery(0, 2);
+        assert_eq!(
+            g.value_iteration().unwrap().best_recovery,
+            vec![Some(Edge::Learned(2))]
+        );
+        g.remove_recovery(0, Edge::Learned(2));
         let v = g.value_iteration().unwrap();
-        assert_eq!(v.best_recovery, vec![Some(1)]);
+        assert_eq!(v.best_recovery, vec![Some(Edge::Learned(1))]);
         assert!((v.failure_mode[0] + 8.0).abs() < EPS);
-        g.remove_recovery(0, 1);
-        g.remove_recovery(0, 7);
+        g.remove_recovery(0, Edge::Learned(1));
+        g.remove_recovery(0, Edge::Learned(7));
         assert_eq!(g.value_iteration().unwrap().best_recovery, vec![None]);
+    }
+
+    #[test]
+    fn a_hand_engineered_edge_competes_with_the_learned_ones_and_wins_ties() {
+        // Learned f0 -> goal at q 0.5 (-6, as above) against recover-to-start to rho0.
+        let mut g = chain(vec![None, None, Some(0.5)]);
+        let start = |q| HeuristicEdge {
+            heuristic: Heuristic::RecoverToStart,
+            target: 0,
+            q,
+        };
+        g.heuristics = vec![vec![start(0.1)]];
+        assert_eq!(
+            g.value_iteration().unwrap().best_recovery,
+            vec![Some(Edge::Learned(2))]
+        );
+        // At q 0.9 the cycle through rho0 is worth -3.62 / 0.46 = -7.87 < -6, so the learned
+        // edge still wins; a retry to the goal at q 0.5 ties with it and wins the tie.
+        g.heuristics = vec![vec![start(0.9)]];
+        assert_eq!(
+            g.value_iteration().unwrap().best_recovery,
+            vec![Some(Edge::Learned(2))]
+        );
+        let retry = HeuristicEdge {
+            heuristic: Heuristic::Retry,
+            target: 2,
+            q: 0.5,
+        };
+        g.heuristics = vec![vec![start(0.9), retry]];
+        let v = g.value_iteration().unwrap();
+        assert_eq!(
+            v.best_recovery,
+            vec![Some(Edge::Heuristic(Heuristic::Retry))]
+        );
+        assert!((v.failure_mode[0] + 6.0).abs() < EPS);
+        assert_eq!(g.best_heuristic_q(0), 0.9);
+        // Without the retry, the learned edge; without the learned edge too, recover-to-start.
+        g.remove_recovery(0, Edge::Heuristic(Heuristic::Retry));
+        assert_eq!(
+            g.value_iteration().unwrap().best_recovery,
+            vec![Some(Edge::Learned(2))]
+        );
+        g.remove_recovery(0, Edge::Learned(2));
+        let v = g.value_iteration().unwrap();
+        assert_eq!(
+            v.best_recovery,
+            vec![Some(Edge::Heuristic(Heuristic::RecoverToStart))]
+        );
+        assert!((v.failure_mode[0] + 3.62 / 0.46).abs() < 1e-8);
+        assert!(g.without_heuristics().heuristics.is_empty());
+        // An edge aimed past the goal is named.
+        g.heuristics = vec![vec![HeuristicEdge {
+            heuristic: Heuristic::Retry,
+            target: 3,
+            q: 0.5,
+        }]];
+        let e = g.validate().unwrap_err().to_string();
+        assert!(e.contains("heuristics[0]") && e.contains("retry"), "{e}");
     }
 
     #[test]
@@ -360,7 +519,7 @@ mod tests {
         assert!((v.failure_mode[0] - f).abs() < 1e-8, "{v:?}");
         assert!((v.precondition[0] - (-1.8 + 0.6 * f)).abs() < 1e-8);
         assert!((v.precondition[1] - (-1.0 + 0.5 * f)).abs() < 1e-8);
-        assert_eq!(v.best_recovery, vec![Some(0)]);
+        assert_eq!(v.best_recovery, vec![Some(Edge::Learned(0))]);
     }
 
     #[test]
@@ -370,13 +529,13 @@ mod tests {
         let v = chain(vec![Some(0.9), None, Some(0.5)])
             .value_iteration()
             .unwrap();
-        assert_eq!(v.best_recovery, vec![Some(2)]);
+        assert_eq!(v.best_recovery, vec![Some(Edge::Learned(2))]);
         assert!((v.failure_mode[0] + 6.0).abs() < EPS);
         // Goal with q = 0.1 gives -1 - 9 = -10 < -3.62 / 0.46 of the cycle, so the cycle wins.
         let v = chain(vec![Some(0.9), None, Some(0.1)])
             .value_iteration()
             .unwrap();
-        assert_eq!(v.best_recovery, vec![Some(0)]);
+        assert_eq!(v.best_recovery, vec![Some(Edge::Learned(0))]);
         assert!((v.failure_mode[0] + 3.62 / 0.46).abs() < 1e-8);
     }
 
@@ -392,11 +551,12 @@ mod tests {
             failure_sizes: vec![3.0, 1.0],
             step_cost: 1.0,
             fail_cost: 10.0,
+            heuristics: vec![],
         };
         assert!((g.value_of_failures().unwrap() + 4.75).abs() < EPS);
         let v = g.value_iteration().unwrap();
         assert!((v.precondition[0] + 4.25).abs() < EPS);
-        assert_eq!(v.best_recovery, vec![Some(1), None]);
+        assert_eq!(v.best_recovery, vec![Some(Edge::Learned(1)), None]);
         // Replacing q[0][1] by 1.0: V(f0) = -1, VoF = 0.75 * -1 + 0.25 * -10 = -3.25.
         let better = g.with_recovery_success(0, 1, 1.0).unwrap();
         assert!((better.value_of_failures().unwrap() + 3.25).abs() < EPS);

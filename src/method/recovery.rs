@@ -1,15 +1,18 @@
 //! Recovery skills: for a failure mode m and a target precondition j, a kNN regression from the
 //! (standardised) state features to the 21-D recovery parameters, trained on the (state,
-//! parameters) pairs that REPS queries found.
+//! parameters) pairs that REPS queries found; or, configured so, to the residuals of those
+//! parameters from the template REPS starts at for each state.
 
 use crate::method::features::{Standardizer, features};
+use crate::method::train::RecoveryConfig;
 use crate::robot::kinematics;
 use crate::robot::skills::RECOVERY_DIM;
 use crate::robot::world::WorldState;
 use nalgebra::{DVector, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-/// One REPS query's result: a start state and the parameters that recover from it.
+/// One REPS query's result: a start state and the parameters that recover from it (or their
+/// residual from the state's template).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RecoveryDatum {
     pub state: WorldState,
@@ -36,9 +39,40 @@ impl RecoveryPolicy {
         }
     }
 
-    /// Distance-weighted mean of the parameters of the `k` nearest training states, or None
-    /// without data.
+    /// Learns that `theta` recovers from `s`.
+    pub fn learn(&mut self, s: WorldState, theta: [f64; RECOVERY_DIM], cfg: &RecoveryConfig) {
+        let theta = if cfg.residuals {
+            let template = initial_theta(&s, self.target);
+            std::array::from_fn::<f64, RECOVERY_DIM, _>(|i| theta[i] - template[i])
+        } else {
+            theta
+        };
+        self.data.push(RecoveryDatum {
+            state: s,
+            theta: theta.to_vec(),
+        });
+    }
+
+    /// The parameters from `s`: the kNN's estimate, added to the template of `s` when it
+    /// regresses residuals; None without data.
     pub fn predict(
+        &self,
+        s: &WorldState,
+        standardizer: &Standardizer,
+        cfg: &RecoveryConfig,
+    ) -> Option<[f64; RECOVERY_DIM]> {
+        let mut theta = self.nearest(s, standardizer, cfg.neighbours)?;
+        if cfg.residuals {
+            for (t, base) in theta.iter_mut().zip(initial_theta(s, self.target)) {
+                *t += base;
+            }
+        }
+        Some(theta)
+    }
+
+    /// Distance-weighted mean of the data of the `k` nearest training states, or None without
+    /// data.
+    fn nearest(
         &self,
         s: &WorldState,
         standardizer: &Standardizer,
@@ -172,16 +206,49 @@ mod tests {
         };
         // Query at 0.5 (the feature is tcp - handle, so x maps to itself): neighbours 0 and 1
         // at distance 0.5, 3 at 2.5; the far one is not among the k = 3.
-        let t = p.predict(&state(0.5), &st, 3).unwrap();
+        let t = p.nearest(&state(0.5), &st, 3).unwrap();
         let (w0, w1, w3) = (1.0 / 0.5, 1.0 / 0.5, 1.0 / 2.5);
         let expect = (w1 * 1.0 + w3 * 3.0) / (w0 + w1 + w3);
         assert!((t[0] - expect).abs() < 1e-12, "{} vs {expect}", t[0]);
         // An exact match returns its parameters.
-        assert_eq!(p.predict(&state(3.0), &st, 3).unwrap()[5], 3.0);
+        assert_eq!(p.nearest(&state(3.0), &st, 3).unwrap()[5], 3.0);
         assert!(
             RecoveryPolicy::new(0, 0)
-                .predict(&state(0.0), &st, 3)
+                .nearest(&state(0.0), &st, 3)
                 .is_none()
         );
+    }
+
+    #[test]
+    fn residuals_are_learned_from_the_template_and_added_to_the_new_states() {
+        let st = Standardizer {
+            mean: vec![0.0; 7],
+            scale: vec![1.0; 7],
+        };
+        let mut cfg = RecoveryConfig {
+            neighbours: 3,
+            validation_rollouts: 1,
+            residuals: true,
+        };
+        let mut s = state(0.0);
+        s.0[world::HANDLE..world::HANDLE + 3].copy_from_slice(&[0.6, 0.0, 0.8]);
+        let mut p = RecoveryPolicy::new(0, 1);
+        let mut theta = initial_theta(&s, 1);
+        theta[0] += 0.01;
+        p.learn(s, theta, &cfg);
+        assert!((p.data[0].theta[0] - 0.01).abs() < 1e-12);
+        assert!(p.data[0].theta[1..].iter().all(|x| x.abs() < 1e-12));
+        // The handle 5 cm further: the template moves with it, the residual stays.
+        let mut moved = s;
+        moved.0[world::HANDLE + 1] += 0.05;
+        let at = p.predict(&moved, &st, &cfg).unwrap();
+        let template = initial_theta(&moved, 1);
+        assert!((at[0] - template[0] - 0.01).abs() < 1e-12);
+        assert_ne!(template, initial_theta(&s, 1));
+        // The paper's parameters are copied as they are.
+        cfg.residuals = false;
+        let mut q = RecoveryPolicy::new(0, 1);
+        q.learn(s, theta, &cfg);
+        assert_eq!(q.predict(&moved, &st, &cfg).unwrap(), theta);
     }
 }

@@ -5,7 +5,7 @@
 //! the same random stream whatever the strategy, and all that check preconditions act alike up
 //! to the first failure), so their differences are paired by episode.
 
-use crate::method::graph::{GraphError, Values};
+use crate::method::graph::GraphError;
 use crate::method::train::TrainingState;
 use crate::results::policy::{Choice, Policy, Strategy};
 use crate::results::stats::{PairedDifference, mean_sd};
@@ -57,12 +57,11 @@ pub fn episode_seed(seed: u64) -> u64 {
     seed ^ EVAL_STREAM
 }
 
-/// Runs one episode of `strategy`; `values` are the model's skill-graph values.
+/// Runs one episode of `strategy`.
 #[allow(clippy::too_many_arguments)]
 pub fn run_episode(
     task: &Task,
     model: &TrainingState,
-    values: &Values,
     strategy: Strategy,
     sigma: f64,
     max_skills: usize,
@@ -76,7 +75,7 @@ pub fn run_episode(
         seed,
         index,
     };
-    run_watched_episode(task, model, values, &e, &mut ())
+    run_watched_episode(task, model, &e, &mut ())
 }
 
 /// One evaluation episode: the strategy, the perception's sigma, the skill limit, the seed and
@@ -94,7 +93,6 @@ pub struct Episode {
 pub fn run_watched_episode(
     task: &Task,
     model: &TrainingState,
-    values: &Values,
     e: &Episode,
     watch: &mut dyn Watch,
 ) -> Result<Outcome, EvalError> {
@@ -111,7 +109,7 @@ pub fn run_watched_episode(
     let mut est = SimulatedEstimator::new(sigma);
     let chain = &model.chain;
     let k = task.skills.nominal.len();
-    let mut policy = Policy::new(strategy, Some((model, values)), k).map_err(EvalError::Policy)?;
+    let mut policy = Policy::new(strategy, Some(model), k).map_err(EvalError::Policy)?;
     let mut skills = 0;
     let mut first_failure = None;
     // Open-loop perceives once and runs every skill on that estimate.
@@ -195,6 +193,9 @@ pub struct Evaluation {
     /// Learned minus each other strategy.
     #[serde(default)]
     pub paired: BTreeMap<String, Paired>,
+    /// learned+heuristics minus each other strategy.
+    #[serde(default)]
+    pub paired_with_heuristics: BTreeMap<String, Paired>,
     /// Per strategy, per failure mode of the first failure.
     #[serde(default)]
     pub by_failure_mode: BTreeMap<String, BTreeMap<usize, Recovered>>,
@@ -211,7 +212,6 @@ pub struct Evaluation {
 pub fn run_strategy(
     task: &Task,
     model: &TrainingState,
-    values: &Values,
     strategy: Strategy,
     seeds: usize,
     episodes: usize,
@@ -219,7 +219,7 @@ pub fn run_strategy(
 ) -> Result<Vec<Outcome>, EvalError> {
     let unwatched = |_: &Episode| -> Box<dyn Watch> { Box::new(()) };
     run_watched_strategy(
-        task, model, values, strategy, seeds, episodes, on_episode, &unwatched,
+        task, model, strategy, seeds, episodes, on_episode, &unwatched,
     )
 }
 
@@ -231,7 +231,6 @@ pub type WatchFor<'a> = dyn Fn(&Episode) -> Box<dyn Watch + 'a> + Sync + 'a;
 pub fn run_watched_strategy(
     task: &Task,
     model: &TrainingState,
-    values: &Values,
     strategy: Strategy,
     seeds: usize,
     episodes: usize,
@@ -249,7 +248,7 @@ pub fn run_watched_strategy(
                 index: e % episodes as u64,
             };
             let mut watch = watch_for(&episode);
-            let o = run_watched_episode(task, model, values, &episode, watch.as_mut());
+            let o = run_watched_episode(task, model, &episode, watch.as_mut());
             on_episode();
             o
         })
@@ -293,17 +292,17 @@ pub fn evaluate_watched(
     on_episode: &(dyn Fn() + Sync),
     watch_for: &WatchFor<'_>,
 ) -> Result<Evaluation, EvalError> {
-    let values = model.graph.value_iteration()?;
     let mut outcomes = BTreeMap::new();
     for &strategy in strategies {
         let o = run_watched_strategy(
-            task, model, &values, strategy, seeds, episodes, on_episode, watch_for,
+            task, model, strategy, seeds, episodes, on_episode, watch_for,
         )?;
         outcomes.insert(strategy, o);
     }
     let mut eval = Evaluation {
         strategies: BTreeMap::new(),
         paired: BTreeMap::new(),
+        paired_with_heuristics: BTreeMap::new(),
         by_failure_mode: BTreeMap::new(),
         by_failure_kind: BTreeMap::new(),
         seeds,
@@ -328,10 +327,18 @@ pub fn evaluate_watched(
                 cost_sd,
             },
         );
-        if let Some(learned) = outcomes.get(&Strategy::Learned)
-            && *strategy != Strategy::Learned
-        {
-            eval.paired.insert(name.clone(), paired(learned, o));
+        for (base, table) in [
+            (Strategy::Learned, &mut eval.paired),
+            (
+                Strategy::LearnedWithHeuristics,
+                &mut eval.paired_with_heuristics,
+            ),
+        ] {
+            if let Some(b) = outcomes.get(&base)
+                && *strategy != base
+            {
+                table.insert(name.clone(), paired(b, o));
+            }
         }
         if *strategy == Strategy::OpenLoop {
             continue;

@@ -1,10 +1,10 @@
 //! The model's skill graph drawn as the paper's Fig. 1: the preconditions rho_0..rho_k (rho_k the
 //! goal) in a row with the nominal skills between them, the failure modes below with their sizes,
 //! the nominal skills' failures into them, and each recovery edge with its success q and the
-//! REPS queries it got; the recovery value iteration chooses per failure mode is drawn bold. As
-//! SVG, and as DOT for Graphviz users.
+//! REPS queries it got (a hand-engineered edge, dashed, with its name); the recovery value
+//! iteration chooses per failure mode is drawn bold. As SVG, and as DOT for Graphviz users.
 
-use crate::method::graph::Values;
+use crate::method::graph::{Edge, Values};
 use crate::method::train::TrainingState;
 
 /// A failure into a mode less likely than this is not drawn (it would only clutter).
@@ -26,22 +26,31 @@ impl Parts<'_> {
             .map_or("", |p| p.name.as_str())
     }
 
-    /// Every recovery edge (mode, target, q, queries, chosen).
-    fn recoveries(&self) -> Vec<(usize, usize, f64, usize, bool)> {
+    /// Every recovery edge out of every failure mode.
+    fn recoveries(&self) -> Vec<Drawn> {
         let g = &self.state.graph;
         let mut out = vec![];
-        for (m, row) in g.recovery_success.iter().enumerate() {
-            for (j, q) in row.iter().enumerate() {
-                if let Some(q) = q {
-                    let queries = self
-                        .state
-                        .log
-                        .iter()
-                        .filter(|r| (r.failure_mode, r.target) == (m, j))
-                        .count();
-                    let chosen = self.values.best_recovery.get(m) == Some(&Some(j));
-                    out.push((m, j, *q, queries, chosen));
-                }
+        for m in 0..g.failure_modes() {
+            for (edge, target, q) in g.edges(m) {
+                let label = match edge {
+                    Edge::Learned(j) => {
+                        let n = self
+                            .state
+                            .log
+                            .iter()
+                            .filter(|r| (r.failure_mode, r.target) == (m, j))
+                            .count();
+                        format!("q {q:.2}, {}", queries(n))
+                    }
+                    Edge::Heuristic(h) => format!("{} q {q:.2}", h.name()),
+                };
+                out.push(Drawn {
+                    mode: m,
+                    target,
+                    label,
+                    hand: matches!(edge, Edge::Heuristic(_)),
+                    chosen: self.values.best_recovery.get(m) == Some(&Some(edge)),
+                });
             }
         }
         out
@@ -60,6 +69,17 @@ impl Parts<'_> {
         }
         out
     }
+}
+
+/// A recovery edge as drawn.
+struct Drawn {
+    mode: usize,
+    target: usize,
+    /// Its q, and the REPS queries it got or the hand-engineered recovery's name.
+    label: String,
+    /// Hand-engineered.
+    hand: bool,
+    chosen: bool,
 }
 
 /// "1 query", "n queries".
@@ -105,15 +125,16 @@ pub fn dot(state: &TrainingState, values: &Values) -> String {
             "  rho{i} -> f{m} [style=dashed, color=gray, label=\"{pr:.2}\"];\n"
         ));
     }
-    for (m, j, q, n, chosen) in p.recoveries() {
-        let style = if chosen {
+    for r in p.recoveries() {
+        let colour = if r.chosen {
             "color=\"#1f77b4\", penwidth=3"
         } else {
             "color=gray"
         };
+        let dash = if r.hand { ", style=dashed" } else { "" };
         s.push_str(&format!(
-            "  f{m} -> rho{j} [{style}, label=\"q {q:.2}, {}\"];\n",
-            queries(n)
+            "  f{} -> rho{} [{colour}{dash}, label=\"{}\"];\n",
+            r.mode, r.target, r.label
         ));
     }
     s.push_str("}\n");
@@ -145,7 +166,7 @@ pub fn svg(state: &TrainingState, values: &Values) -> String {
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width}\" height=\"420\" font-family=\"sans-serif\" font-size=\"11\">\n\
          <defs><marker id=\"arrow\" viewBox=\"0 0 10 10\" refX=\"10\" refY=\"5\" markerUnits=\"userSpaceOnUse\" markerWidth=\"10\" markerHeight=\"10\" orient=\"auto\"><path d=\"M0,0 L10,5 L0,10 z\"/></marker></defs>\n\
          <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
-         <text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"14\">skill graph: VoF {:.2} after {} REPS queries; bold: the recovery value iteration chooses</text>\n",
+         <text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"14\">skill graph: VoF {:.2} after {} REPS queries; bold: the recovery value iteration chooses; dashed: hand-engineered</text>\n",
         width / 2.0,
         g.value_of_failures().unwrap_or(f64::NAN),
         state.log.len()
@@ -160,25 +181,40 @@ pub fn svg(state: &TrainingState, values: &Values) -> String {
             0.5 + 2.0 * pr
         ));
     }
-    for (m, j, q, n, chosen) in p.recoveries() {
-        let said = queries(n);
+    for r in p.recoveries() {
+        let (m, j, said) = (r.mode, r.target, &r.label);
         let (x0, y0, x1, y1) = (mode_x(m), MODE_Y - 18.0, rho_x(j), ROW_Y + RADIUS);
-        // Bend each edge sideways by its target, so the edges of one mode fan out.
+        // Bend each edge sideways by its target (a hand-engineered one the other way), so the
+        // edges of one mode fan out.
+        let side = if r.hand { -1.0 } else { 1.0 };
         let (cx, cy) = (
-            (x0 + x1) / 2.0 + 25.0 * (j as f64 - n as f64 / 2.0),
+            (x0 + x1) / 2.0 + side * 25.0 * (j as f64 - n as f64 / 2.0 + 0.5),
             (y0 + y1) / 2.0,
         );
-        let (colour, w) = if chosen {
+        let (colour, w) = if r.chosen {
             ("#1f77b4", 3.0)
         } else {
             ("#999", 1.0)
         };
+        let dash = if r.hand {
+            " stroke-dasharray=\"6 3\""
+        } else {
+            ""
+        };
+        let what = if r.hand {
+            format!("from f{m} to rho{j}")
+        } else {
+            format!("recovery ({m}, {j})")
+        };
         s.push_str(&format!(
-            "<path class=\"recovery\" d=\"M{x0:.1},{y0:.1} Q{cx:.1},{cy:.1} {x1:.1},{y1:.1}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"{w}\" marker-end=\"url(#arrow)\"><title>recovery ({m}, {j}): q {q:.2}, {said}</title></path>\n"
+            "<path class=\"recovery\" d=\"M{x0:.1},{y0:.1} Q{cx:.1},{cy:.1} {x1:.1},{y1:.1}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"{w}\"{dash} marker-end=\"url(#arrow)\"><title>{what}: {said}</title></path>\n"
         ));
-        if chosen {
+        if r.chosen {
+            // On the curve near its failure mode, where the labels of two modes do not meet.
+            let at = |p0: f64, c: f64, p1: f64| 0.49 * p0 + 0.42 * c + 0.09 * p1;
+            let (lx, ly) = (at(x0, cx, x1), at(y0, cy, y1));
             s.push_str(&format!(
-                "<text x=\"{cx:.1}\" y=\"{cy:.1}\" fill=\"{colour}\" text-anchor=\"middle\">q {q:.2}, {said}</text>\n"
+                "<text x=\"{lx:.1}\" y=\"{ly:.1}\" fill=\"{colour}\" text-anchor=\"middle\">{said}</text>\n"
             ));
         }
     }
@@ -245,7 +281,7 @@ mod tests {
         let (state, values) = shipped();
         let skills = state.graph.nominal_success.len();
         let g = &state.graph;
-        let edges: usize = g.recovery_success.iter().flatten().flatten().count();
+        let edges: usize = (0..g.failure_modes()).map(|m| g.edges(m).count()).sum();
         let chosen = values.best_recovery.iter().flatten().count();
         assert!(edges > 0 && chosen > 0);
         let svg = svg(&state, &values);

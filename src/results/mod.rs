@@ -1,12 +1,11 @@
-//! The evaluation and its results: each strategy's choice of skill (learned and the
-//! hand-engineered heuristics), the paper's evaluation protocol, paired statistics, the
-//! reports, the skill graph's picture, open-loop rollouts, the simulator benchmark, and the watch that sees an episode
-//! step by step.
+//! The evaluation and its results: each strategy's choice of skill (learned, the hand-engineered
+//! heuristics, or both in one graph), the paper's evaluation protocol, paired statistics, the
+//! reports, the skill graph's picture, open-loop rollouts, the simulator benchmark, and the watch
+//! that sees an episode step by step.
 
 pub mod bench;
 pub mod eval;
 pub mod graph_picture;
-pub mod heuristics;
 pub mod policy;
 pub mod report;
 pub mod rollout;

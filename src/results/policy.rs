@@ -3,14 +3,15 @@
 //! they do when none holds: stop, retry the failed skill, run one of the paper's
 //! hand-engineered recoveries (to a state of the failed skill's precondition, to the start),
 //! run a learned recovery aimed at one of those fixed targets (the ablations), or the learned
-//! recovery the skill graph's value iteration picks (learned). The learned strategy re-plans: a
-//! recovery it has seen fail in an episode leaves that episode's graph, so the next failure of
-//! the same mode gets the next best recovery instead. The in-process evaluation and the skill
+//! recovery the skill graph's value iteration picks (learned), or whichever recovery it picks
+//! when the hand-engineered ones are edges of the graph too (learned+heuristics). Both re-plan: a
+//! recovery seen to fail in an episode leaves that episode's graph, so the next failure of the
+//! same mode gets the next best recovery instead. The in-process evaluation and the skill
 //! executor node run the same policy.
 
-use crate::method::graph::{GraphError, SkillGraph, Values};
+use crate::method::graph::{Edge, GraphError, SkillGraph, Values};
+use crate::method::heuristics::{self, Heuristic};
 use crate::method::train::TrainingState;
-use crate::results::heuristics;
 use crate::robot::hardware::Robot;
 use crate::robot::skills::RECOVERY_DIM;
 use crate::robot::task::{Belief, Task};
@@ -24,6 +25,8 @@ use std::str::FromStr;
 pub enum Strategy {
     /// On a failure, classify its mode and run the best learned recovery.
     Learned,
+    /// On a failure, classify its mode and run the best recovery, learned or hand-engineered.
+    LearnedWithHeuristics,
     /// On a failure, run the last nominal skill again.
     Retry,
     /// On a failure, move straight to a state drawn from the failed skill's precondition.
@@ -41,8 +44,9 @@ pub enum Strategy {
 }
 
 impl Strategy {
-    pub const ALL: [Strategy; 8] = [
+    pub const ALL: [Strategy; 9] = [
         Strategy::Learned,
+        Strategy::LearnedWithHeuristics,
         Strategy::Retry,
         Strategy::RecoverToPrev,
         Strategy::RecoverToStart,
@@ -55,6 +59,7 @@ impl Strategy {
     pub fn name(self) -> &'static str {
         match self {
             Strategy::Learned => "learned",
+            Strategy::LearnedWithHeuristics => "learned+heuristics",
             Strategy::Retry => "retry",
             Strategy::RecoverToPrev => "recover-to-prev",
             Strategy::RecoverToStart => "recover-to-start",
@@ -69,8 +74,35 @@ impl Strategy {
     pub fn is_learned(self) -> bool {
         matches!(
             self,
-            Strategy::Learned | Strategy::LearnedToPrev | Strategy::LearnedToStart
+            Strategy::Learned
+                | Strategy::LearnedWithHeuristics
+                | Strategy::LearnedToPrev
+                | Strategy::LearnedToStart
         )
+    }
+
+    /// The strategies `model` can run: all, but learned+heuristics only where the model's graph
+    /// has the hand-engineered edges (a model trained before they were validated has none).
+    pub fn runnable_on(model: &TrainingState) -> Vec<Strategy> {
+        Strategy::ALL
+            .into_iter()
+            .filter(|&s| s != Strategy::LearnedWithHeuristics || !model.graph.heuristics.is_empty())
+            .collect()
+    }
+
+    /// Whether it plans over the skill graph (and re-plans when a recovery fails).
+    fn plans(self) -> bool {
+        matches!(self, Strategy::Learned | Strategy::LearnedWithHeuristics)
+    }
+
+    /// The graph it plans over: the model's learned recoveries, and its hand-engineered edges
+    /// only for learned+heuristics.
+    pub fn graph(self, model: &SkillGraph) -> SkillGraph {
+        if self == Strategy::LearnedWithHeuristics {
+            model.clone()
+        } else {
+            model.without_heuristics()
+        }
     }
 }
 
@@ -122,38 +154,26 @@ impl Choice {
     }
 }
 
-/// The learned strategy's plan within one episode: the model's skill graph less the recoveries
-/// that have failed in this episode, solved again after each such failure.
-pub struct EpisodePlan<'a> {
-    graph: &'a SkillGraph,
-    values: &'a Values,
-    replanned: Option<(SkillGraph, Values)>,
+/// A planning strategy's plan within one episode: its skill graph less the recoveries that have
+/// failed in this episode, solved again after each such failure.
+pub struct EpisodePlan {
+    graph: SkillGraph,
+    values: Values,
 }
 
-impl<'a> EpisodePlan<'a> {
-    pub fn new(graph: &'a SkillGraph, values: &'a Values) -> Self {
-        Self {
-            graph,
-            values,
-            replanned: None,
-        }
-    }
-
-    pub fn best_recovery(&self, m: usize) -> Option<usize> {
-        self.replanned
-            .as_ref()
-            .map_or(self.values, |(_, v)| v)
-            .best_recovery[m]
-    }
-
-    pub fn recovery_failed(&mut self, m: usize, j: usize) -> Result<(), GraphError> {
-        let mut graph = match self.replanned.take() {
-            Some((g, _)) => g,
-            None => self.graph.clone(),
-        };
-        graph.remove_recovery(m, j);
+impl EpisodePlan {
+    pub fn new(graph: SkillGraph) -> Result<Self, GraphError> {
         let values = graph.value_iteration()?;
-        self.replanned = Some((graph, values));
+        Ok(Self { graph, values })
+    }
+
+    pub fn best_recovery(&self, m: usize) -> Option<Edge> {
+        self.values.best_recovery[m]
+    }
+
+    pub fn recovery_failed(&mut self, m: usize, edge: Edge) -> Result<(), GraphError> {
+        self.graph.remove_recovery(m, edge);
+        self.values = self.graph.value_iteration()?;
         Ok(())
     }
 }
@@ -162,24 +182,25 @@ impl<'a> EpisodePlan<'a> {
 pub struct Policy<'a> {
     strategy: Strategy,
     /// The model and this episode's plan over its graph (open-loop needs neither).
-    model: Option<(&'a TrainingState, EpisodePlan<'a>)>,
+    model: Option<(&'a TrainingState, EpisodePlan)>,
     /// Nominal skills in the task.
     skills: usize,
     /// Skills chosen so far.
     steps: usize,
     /// The last nominal skill chosen.
     last: Option<usize>,
-    /// The learned recovery just chosen, until the next judgement shows whether it reached a
-    /// precondition.
-    recovering: Option<(usize, usize)>,
+    /// The planned recovery just chosen (its failure mode and edge), until the next judgement
+    /// shows whether it reached a precondition.
+    recovering: Option<(usize, Edge)>,
 }
 
 impl<'a> Policy<'a> {
-    /// A policy of `strategy` for a task of `skills` nominal skills, with a model and its
-    /// graph's values; every strategy but open-loop needs the model's preconditions.
+    /// A policy of `strategy` for a task of `skills` nominal skills, with a model; every
+    /// strategy but open-loop needs the model's preconditions, and learned+heuristics its
+    /// hand-engineered edges.
     pub fn new(
         strategy: Strategy,
-        model: Option<(&'a TrainingState, &'a Values)>,
+        model: Option<&'a TrainingState>,
         skills: usize,
     ) -> Result<Self, String> {
         if model.is_none() && strategy != Strategy::OpenLoop {
@@ -188,9 +209,26 @@ impl<'a> Policy<'a> {
                 strategy.name()
             ));
         }
+        if let Some(m) = model
+            && strategy == Strategy::LearnedWithHeuristics
+            && m.graph.heuristics.is_empty()
+        {
+            return Err(format!(
+                "{} needs the hand-engineered recoveries as edges of the model's skill graph, and this model has none (train it again to have them validated)",
+                strategy.name()
+            ));
+        }
+        let model = match model {
+            Some(m) => Some((
+                m,
+                EpisodePlan::new(strategy.graph(&m.graph))
+                    .map_err(|e| format!("the model's skill graph: {e}"))?,
+            )),
+            None => None,
+        };
         Ok(Policy {
             strategy,
-            model: model.map(|(m, v)| (m, EpisodePlan::new(&m.graph, v))),
+            model,
             skills,
             steps: 0,
             last: None,
@@ -210,14 +248,9 @@ impl<'a> Policy<'a> {
         match choice {
             Choice::Nominal(j) | Choice::Retry(j) => task.run_nominal(robot, *j, belief),
             Choice::RecoverToPrev(j) => match &self.model {
-                Some((m, _)) => heuristics::recover_to_precondition(
-                    task,
-                    robot,
-                    &m.chain.preconditions[*j],
-                    belief,
-                    rng,
-                )
-                .map(|_| ()),
+                Some((m, _)) => {
+                    Heuristic::RecoverToPrev.run(task, robot, &m.chain, *j, belief, rng)
+                }
                 None => Ok(()),
             },
             Choice::RecoverToStart => heuristics::recover_to_start(task, robot),
@@ -229,6 +262,17 @@ impl<'a> Policy<'a> {
     /// Why it was chosen.
     pub fn reason(&self, choice: &Choice, task: &Task) -> String {
         let skill = |j: usize| task.skills.nominal[j].name.as_str();
+        // learned+heuristics' hand-engineered choice is the graph's, from a failure mode.
+        if let (
+            Some((m, Edge::Heuristic(h))),
+            Choice::Retry(_) | Choice::RecoverToPrev(_) | Choice::RecoverToStart,
+        ) = (self.recovering, choice)
+        {
+            return format!(
+                "failure mode {m}: the graph's best recovery is the hand-engineered {}",
+                h.name()
+            );
+        }
         match choice {
             Choice::Nominal(j) if self.strategy == Strategy::OpenLoop => {
                 format!("open-loop: {} is next, on the first estimate", skill(*j))
@@ -274,12 +318,8 @@ impl<'a> Policy<'a> {
         mode: impl FnOnce() -> usize,
     ) -> Result<Choice, GraphError> {
         let choice = self.choose(state, applicable, mode)?;
-        match choice {
-            Choice::Nominal(j) => self.last = Some(j),
-            Choice::Recovery { mode, target, .. } if self.strategy == Strategy::Learned => {
-                self.recovering = Some((mode, target))
-            }
-            _ => {}
+        if let Choice::Nominal(j) = choice {
+            self.last = Some(j);
         }
         self.steps += usize::from(!matches!(choice, Choice::Stop(_)));
         Ok(choice)
@@ -314,18 +354,25 @@ impl<'a> Policy<'a> {
         // again without it, so the goal goes on with the next best or stops saying what was tried.
         let mut untrained = Vec::new();
         loop {
-            let target = match self.strategy {
+            let edge = match self.strategy {
                 Strategy::NoRecovery | Strategy::OpenLoop => {
                     return Ok(Choice::Stop("no-recovery stops at a failure".into()));
                 }
                 Strategy::Retry => return Ok(Choice::Retry(failed)),
                 Strategy::RecoverToPrev => return Ok(Choice::RecoverToPrev(failed)),
                 Strategy::RecoverToStart => return Ok(Choice::RecoverToStart),
-                Strategy::LearnedToPrev => Some(failed),
-                Strategy::LearnedToStart => Some(0),
-                Strategy::Learned => plan.best_recovery(m),
-            }
-            .filter(|j| !untrained.contains(j));
+                Strategy::LearnedToPrev => Some(Edge::Learned(failed)),
+                Strategy::LearnedToStart => Some(Edge::Learned(0)),
+                Strategy::Learned | Strategy::LearnedWithHeuristics => plan.best_recovery(m),
+            };
+            let target = match edge {
+                Some(Edge::Heuristic(h)) => {
+                    self.recovering = Some((m, Edge::Heuristic(h)));
+                    return Ok(heuristic_choice(h, failed));
+                }
+                Some(Edge::Learned(j)) if !untrained.contains(&j) => Some(j),
+                _ => None,
+            };
             let Some(target) = target else {
                 let why = if untrained.is_empty() {
                     String::new()
@@ -347,8 +394,11 @@ impl<'a> Policy<'a> {
             if let Some(theta) = recovery.predict(
                 state,
                 &model.failure_modes.standardizer,
-                model.config.recovery.neighbours,
+                &model.config.recovery,
             ) {
+                if self.strategy.plans() {
+                    self.recovering = Some((m, Edge::Learned(target)));
+                }
                 return Ok(Choice::Recovery {
                     mode: m,
                     target,
@@ -356,19 +406,29 @@ impl<'a> Policy<'a> {
                 });
             }
             untrained.push(target);
-            if self.strategy == Strategy::Learned {
-                plan.recovery_failed(m, target)?;
+            if self.strategy.plans() {
+                plan.recovery_failed(m, Edge::Learned(target))?;
             }
         }
+    }
+}
+
+/// What hand-engineered recovery `h` runs after nominal skill `failed` failed.
+fn heuristic_choice(h: Heuristic, failed: usize) -> Choice {
+    match h {
+        Heuristic::Retry => Choice::Retry(failed),
+        Heuristic::RecoverToPrev => Choice::RecoverToPrev(failed),
+        Heuristic::RecoverToStart => Choice::RecoverToStart,
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::method::graph::HeuristicEdge;
 
     /// One failure mode after each of two skills; from it, recoveries to rho_0 (q 0.9), rho_1
-    /// (q 0.6) and the goal (q 0.5).
+    /// (q 0.6) and the goal (q 0.5), and a retry of the last skill to the goal (q 0.7).
     fn graph() -> SkillGraph {
         SkillGraph {
             nominal_success: vec![0.8, 0.5],
@@ -377,28 +437,48 @@ mod tests {
             failure_sizes: vec![1.0],
             step_cost: 1.0,
             fail_cost: 10.0,
+            heuristics: vec![vec![HeuristicEdge {
+                heuristic: Heuristic::Retry,
+                target: 2,
+                q: 0.7,
+            }]],
         }
     }
 
     #[test]
     fn the_plan_drops_each_failed_recovery_for_the_rest_of_the_episode() {
-        let g = graph();
-        let values = g.value_iteration().unwrap();
-        let mut plan = EpisodePlan::new(&g, &values);
-        let first = plan.best_recovery(0).unwrap();
-        plan.recovery_failed(0, first).unwrap();
-        let second = plan.best_recovery(0).unwrap();
-        assert_ne!(first, second);
-        plan.recovery_failed(0, second).unwrap();
-        let third = plan.best_recovery(0).unwrap();
-        assert!(
-            third != first && third != second,
-            "{first} {second} {third}"
-        );
-        plan.recovery_failed(0, third).unwrap();
-        assert_eq!(plan.best_recovery(0), None);
+        let g = Strategy::Learned.graph(&graph());
+        let mut plan = EpisodePlan::new(g.clone()).unwrap();
+        let mut tried = vec![];
+        while let Some(edge) = plan.best_recovery(0) {
+            assert!(
+                matches!(edge, Edge::Learned(_)),
+                "learned plans without heuristics"
+            );
+            assert!(!tried.contains(&edge), "{edge:?} again after {tried:?}");
+            tried.push(edge);
+            plan.recovery_failed(0, edge).unwrap();
+        }
+        assert_eq!(tried.len(), 3, "{tried:?}");
         // The next episode plans afresh.
-        assert_eq!(EpisodePlan::new(&g, &values).best_recovery(0), Some(first));
+        assert_eq!(
+            EpisodePlan::new(g).unwrap().best_recovery(0),
+            Some(tried[0])
+        );
+    }
+
+    #[test]
+    fn learned_with_heuristics_plans_over_both_and_falls_back_to_learned() {
+        let mut plan = EpisodePlan::new(Strategy::LearnedWithHeuristics.graph(&graph())).unwrap();
+        let retry = Edge::Heuristic(Heuristic::Retry);
+        assert_eq!(plan.best_recovery(0), Some(retry));
+        plan.recovery_failed(0, retry).unwrap();
+        assert_eq!(plan.best_recovery(0), Some(Edge::Learned(2)));
+        assert_eq!(heuristic_choice(Heuristic::Retry, 1), Choice::Retry(1));
+        assert_eq!(
+            heuristic_choice(Heuristic::RecoverToPrev, 2),
+            Choice::RecoverToPrev(2)
+        );
     }
 
     #[test]

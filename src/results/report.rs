@@ -4,7 +4,7 @@
 //! each allocator spent its queries across recoveries (i, j).
 
 use crate::method::train::TrainingState;
-use crate::results::eval::{Evaluation, Recovered};
+use crate::results::eval::{Evaluation, Paired, Recovered};
 use crate::results::policy::Strategy;
 use crate::results::stats::PairedDifference;
 use crate::robot::episode::FailureKind;
@@ -84,19 +84,32 @@ fn difference(d: &PairedDifference, scale: f64, digits: usize) -> String {
     }
 }
 
-/// Learned minus each other strategy, paired by episode, with the 95 % intervals; "beats" only
-/// where the success interval excludes zero.
+/// Learned, and learned+heuristics, minus each other strategy, paired by episode, with the 95 %
+/// intervals; "beats" only where the success interval excludes zero.
 pub fn paired_table(eval: &Evaluation) -> String {
-    if eval.paired.is_empty() {
-        return String::new();
-    }
-    let n = eval.paired.values().map(|p| p.success.n).max().unwrap_or(0);
+    [
+        (Strategy::Learned, &eval.paired),
+        (
+            Strategy::LearnedWithHeuristics,
+            &eval.paired_with_heuristics,
+        ),
+    ]
+    .into_iter()
+    .filter(|(_, table)| !table.is_empty())
+    .map(|(base, table)| paired_rows(base.name(), table))
+    .collect::<Vec<_>>()
+    .join("\n")
+}
+
+/// `base` minus each strategy in `table`.
+fn paired_rows(base: &str, table: &BTreeMap<String, Paired>) -> String {
+    let n = table.values().map(|p| p.success.n).max().unwrap_or(0);
     let mut s = format!(
-        "learned minus each strategy, paired over the same {n} episodes (95 % t interval):\n\n\
-         | strategy | success (points) | cost (m) | learned beats it |\n|---|---|---|---|\n"
+        "{base} minus each strategy, paired over the same {n} episodes (95 % t interval):\n\n\
+         | strategy | success (points) | cost (m) | {base} beats it |\n|---|---|---|---|\n"
     );
     for name in Strategy::ALL.map(Strategy::name) {
-        let Some(p) = eval.paired.get(name) else {
+        let Some(p) = table.get(name) else {
             continue;
         };
         let _ = writeln!(

@@ -13,8 +13,8 @@ import subprocess
 from conftest import BIN, ROOT, start
 
 TINY = str(ROOT / "tests" / "data" / "train-tiny.yaml")
-STRATEGIES = ["learned", "retry", "recover-to-prev", "recover-to-start", "learned-to-prev",
-              "learned-to-start", "no-recovery", "open-loop"]
+STRATEGIES = ["learned", "learned+heuristics", "retry", "recover-to-prev", "recover-to-start",
+              "learned-to-prev", "learned-to-start", "no-recovery", "open-loop"]
 
 
 def test_every_strategy_through_the_nodes_agrees_with_in_process(ros_domain, tmp_path):

@@ -12,6 +12,8 @@ use crate::estimator::{Estimator, Input, in_publish_order};
 use crate::monitor::judge;
 use crate::ros::model_watch::Loaded;
 use crate::ros::params::{Get, Values};
+use reskill::method::graph::Edge;
+use reskill::results::policy::Strategy;
 use reskill_msgs::reskill_msgs::{Belief, SkillEvent, SymbolicState, WorldState};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -122,7 +124,10 @@ fn decided(
         episode.failures.push(Detected {
             time_s: stamp as f64 * 1e-9,
             mode: c.mode,
-            recovery_target: values.best_recovery[c.mode],
+            recovery_target: match values.best_recovery[c.mode] {
+                Some(Edge::Learned(j)) => Some(j),
+                _ => None,
+            },
             posterior: c.posterior,
         });
     }
@@ -227,7 +232,8 @@ pub fn missing_inputs(bag: &Bag, estimator: &Values) -> Vec<String> {
 pub fn replay(bag: &Bag, model: &Loaded, estimator: Option<&Values>) -> anyhow::Result<Report> {
     let started = std::time::Instant::now();
     let state = &model.model.state;
-    let values = state.graph.value_iteration()?;
+    // The learned strategy's choices.
+    let values = Strategy::Learned.graph(&state.graph).value_iteration()?;
     let names: Vec<String> = state
         .chain
         .preconditions

@@ -60,8 +60,9 @@ fn run(Args { evaluate: args }: Args) -> anyhow::Result<()> {
         model: &model,
         errors: Mutex::new(Vec::new()),
     };
+    let strategies = Strategy::runnable_on(state);
     // A bag already there is said before the evaluation runs, and never written over.
-    for strategy in Strategy::ALL {
+    for &strategy in &strategies {
         for e in 0..(seeds * episodes) as u64 {
             let path = bags.path(&Episode {
                 strategy,
@@ -81,7 +82,7 @@ fn run(Args { evaluate: args }: Args) -> anyhow::Result<()> {
     let result = eval::evaluate_watched(
         &task,
         state,
-        &Strategy::ALL,
+        &strategies,
         seeds,
         episodes,
         &|| {},
@@ -97,7 +98,7 @@ fn run(Args { evaluate: args }: Args) -> anyhow::Result<()> {
         print!("{}", reskill::results::report::evaluation_text(&result));
         println!(
             "{} episodes' bags in {}",
-            seeds * episodes * Strategy::ALL.len(),
+            seeds * episodes * strategies.len(),
             dir.display()
         );
     }

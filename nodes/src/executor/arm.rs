@@ -289,21 +289,7 @@ impl Arm {
         result: &mut ExecuteTaskResult,
     ) -> Result<String, Halt> {
         let goal = &job.goal;
-        let values = match &job.model {
-            Some(m) => Some(
-                m.model
-                    .state
-                    .graph
-                    .value_iteration()
-                    .map_err(|e| Halt::Failed(format!("the model's skill graph: {e}")))?,
-            ),
-            None => None,
-        };
-        let model = job
-            .model
-            .as_ref()
-            .map(|m| &m.model.state)
-            .zip(values.as_ref());
+        let model = job.model.as_ref().map(|m| &m.model.state);
         let mut policy = Policy::new(job.strategy, model, self.task.skills.nominal.len())
             .map_err(Halt::Failed)?;
         let mut rng = episode_rng(goal.seed ^ EXECUTOR_STREAM, goal.episode);

@@ -17,6 +17,12 @@ pub struct RecoveryConfig {
     pub neighbours: usize,
     /// Validation rollouts that estimate q after each query.
     pub validation_rollouts: usize,
+    /// Whether the kNN regresses each REPS solution's residual from the template REPS started
+    /// at for its state (and adds it to the new state's template) rather than the parameters
+    /// themselves (the paper). The template follows the believed handle; a residual carries over
+    /// to states the solutions' start TCP poses did not.
+    #[serde(default)]
+    pub residuals: bool,
 }
 
 /// Which allocator spends the budget.
@@ -85,6 +91,11 @@ pub struct GraphConfig {
     pub step_cost: f64,
     /// Penalty of the absorbing Fail state (authors: 10).
     pub fail_cost: f64,
+    /// Whether the allocator plans over the hand-engineered recoveries too (they are validated
+    /// and kept in the graph either way, for learned+heuristics): REPS queries then go only
+    /// where learning can raise the VoF past what they give.
+    #[serde(default)]
+    pub heuristic_edges: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -7,9 +7,10 @@ use crate::method::allocate::{AllocationState, RecoveryId};
 use crate::method::cluster::FailureModes;
 use crate::method::discovery::{self};
 use crate::method::gaussian::{DensityError, Gaussian};
-use crate::method::graph::{GraphError, SkillGraph};
+use crate::method::graph::{GraphError, HeuristicEdge, SkillGraph};
+use crate::method::heuristics::Heuristic;
 use crate::method::precondition::{self};
-use crate::method::recovery::{self, RecoveryDatum, RecoveryPolicy};
+use crate::method::recovery::{self, RecoveryPolicy};
 use crate::method::reps::{self, RepsError, Rollout};
 use crate::robot::episode::episode_rng;
 use crate::robot::sim::{Sim, SimError};
@@ -34,6 +35,8 @@ pub use state::{RoundLog, TrainingState};
 
 /// Stream offset that keeps training's random streams apart from discovery's and chaining's.
 const QUERY_STREAM: u64 = 0x7261_696e_0000_0000;
+/// Stream offset of the hand-engineered recoveries' validation.
+const HEURISTIC_STREAM: u64 = 0x6865_7572_0000_0000;
 
 /// Errors of training.
 #[derive(Debug, thiserror::Error)]
@@ -114,6 +117,7 @@ pub fn prepare(task: &Task, cfg: &TrainConfig) -> Result<TrainingState, TrainErr
         failure_sizes: sizes,
         step_cost: cfg.graph.step_cost,
         fail_cost: cfg.graph.fail_cost,
+        heuristics: vec![],
     };
     graph.validate()?;
     let ids: Vec<RecoveryId> = (0..m)
@@ -124,8 +128,7 @@ pub fn prepare(task: &Task, cfg: &TrainConfig) -> Result<TrainingState, TrainErr
         .map(|&(i, j)| RecoveryPolicy::new(i, j))
         .collect();
     let allocation = AllocationState::new(&ids, &vec![0.0; ids.len()])?;
-    let initial_vof = graph.value_of_failures()?;
-    Ok(TrainingState {
+    let mut state = TrainingState {
         config: cfg.clone(),
         chain,
         discovery,
@@ -134,9 +137,84 @@ pub fn prepare(task: &Task, cfg: &TrainConfig) -> Result<TrainingState, TrainErr
         recoveries,
         graph,
         allocation,
-        initial_vof,
+        initial_vof: 0.0,
         log: vec![],
-    })
+    };
+    state.graph.heuristics = validate_heuristics(task, &state)?;
+    state.graph.validate()?;
+    state.initial_vof = state.allocation_graph().value_of_failures()?;
+    Ok(state)
+}
+
+/// The hand-engineered recoveries as edges out of each failure mode, each validated as a learned
+/// recovery is, on `validation_rollouts` of the mode's failures drawn at random: a success
+/// reaches the precondition it aims for from that failure (the door open, for the goal). An edge
+/// aims where it does from most of its mode's failures (retry and recover-to-prev aim by the
+/// skill that failed).
+fn validate_heuristics(
+    task: &Task,
+    state: &TrainingState,
+) -> Result<Vec<Vec<HeuristicEdge>>, TrainError> {
+    let c = &state.config;
+    let failures = &state.discovery.failures;
+    let mut edges = Vec::with_capacity(state.failure_modes.len());
+    for m in 0..state.failure_modes.len() {
+        let members = state.members(m);
+        let mut out = Vec::new();
+        if members.is_empty() {
+            edges.push(out);
+            continue;
+        }
+        for h in Heuristic::ALL {
+            let stream = m as u64 * Heuristic::ALL.len() as u64 + h.stream();
+            let mut rng = episode_rng(c.seed ^ HEURISTIC_STREAM, stream);
+            let picks: Vec<(usize, u64)> = (0..c.recovery.validation_rollouts)
+                .map(|_| (members[rng.random_range(0..members.len())], rng.random()))
+                .collect();
+            let wins = picks
+                .par_iter()
+                .map(|&(i, seed)| -> Result<bool, TrainError> {
+                    let f = &failures[i];
+                    let mut sim =
+                        discovery::replay(task, &state.chain, &c.discovery, c.sigma, c.seed, f)?;
+                    let belief = task.exact(&sim);
+                    let mut rng = episode_rng(seed, 0);
+                    let Ok(()) = h.run(
+                        task,
+                        &mut sim,
+                        &state.chain,
+                        f.after_skill,
+                        &belief,
+                        &mut rng,
+                    );
+                    Ok(reached(task, state, &sim, h.target(f.after_skill)))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let mut aims = vec![0usize; state.targets()];
+            for &i in &members {
+                aims[h.target(failures[i].after_skill)] += 1;
+            }
+            // The most common aim; the lowest target on ties.
+            let target = (0..aims.len()).rev().max_by_key(|&j| aims[j]).unwrap_or(0);
+            out.push(HeuristicEdge {
+                heuristic: h,
+                target,
+                q: wins.iter().filter(|&&w| w).count() as f64 / wins.len().max(1) as f64,
+            });
+        }
+        edges.push(out);
+    }
+    Ok(edges)
+}
+
+/// Whether `sim` is where a recovery aimed at `target` should end: in its precondition, or for
+/// the goal with the door open.
+fn reached(task: &Task, state: &TrainingState, sim: &Sim, target: usize) -> bool {
+    if target + 1 == state.targets() {
+        task.door_open(sim)
+    } else {
+        state.chain.preconditions[target].probability(&sim.world_state()) >= precondition::HOLDS_AT
+    }
 }
 
 /// The end state of recovery `theta` from `start`, its REPS return and whether it reached the
@@ -152,9 +230,7 @@ fn rollout(
     let Ok(()) = task.run_recovery(&mut sim, theta);
     let end = sim.world_state();
     let rho = &state.chain.preconditions[target];
-    let goal = target + 1 == state.targets();
-    let p = rho.probability(&end);
-    let ret = 0.1 * rho.log_density(&end).max(-1000.0) + 10.0 * p;
+    let ret = 0.1 * rho.log_density(&end).max(-1000.0) + 10.0 * rho.probability(&end);
     if !ret.is_finite() {
         // A state the densities cannot score (a simulation blow-up) is a failed rollout.
         return Rollout {
@@ -162,12 +238,10 @@ fn rollout(
             success: false,
         };
     }
-    let success = if goal {
-        task.door_open(&sim)
-    } else {
-        p >= precondition::HOLDS_AT
-    };
-    Rollout { ret, success }
+    Rollout {
+        ret,
+        success: reached(task, state, &sim, target),
+    }
 }
 
 /// A random failure of mode `m`, replayed.
@@ -218,7 +292,7 @@ fn validate_recovery<R: Rng + ?Sized>(
             let Some(theta) = policy.predict(
                 &sim.world_state(),
                 &state.failure_modes.standardizer,
-                c.recovery.neighbours,
+                &c.recovery,
             ) else {
                 return Ok(false);
             };
@@ -234,7 +308,7 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
     let cfg = state.config.clone();
     let query = state.allocation.queries();
     let Some(choice) = cfg.allocation.allocator().choose(
-        &state.graph,
+        &state.allocation_graph(),
         &state.allocation,
         cfg.allocation.retire_at,
     )?
@@ -243,7 +317,7 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
     };
     let r = choice.recovery;
     let mut rng = episode_rng(cfg.seed ^ QUERY_STREAM, query as u64);
-    let vof_before = state.graph.value_of_failures()?;
+    let vof_before = state.allocation_graph().value_of_failures()?;
     let q_before = state.recovery(r).q;
     let mut best_return = None;
     let mut reps_success = None;
@@ -252,11 +326,7 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
         let s = start.world_state();
         let policy = state.recovery(r);
         let mean = policy
-            .predict(
-                &s,
-                &state.failure_modes.standardizer,
-                cfg.recovery.neighbours,
-            )
+            .predict(&s, &state.failure_modes.standardizer, &cfg.recovery)
             .unwrap_or_else(|| recovery::initial_theta(&s, r.1));
         let std = recovery::initial_std();
         let cov = DMatrix::from_diagonal(&DVector::from_iterator(
@@ -273,10 +343,7 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
         reps_success = outcome.history.last().map(|h| h.success_rate);
         if outcome.best_success {
             let idx = state.index(r);
-            state.recoveries[idx].data.push(RecoveryDatum {
-                state: s,
-                theta: outcome.best.as_slice().to_vec(),
-            });
+            state.recoveries[idx].learn(s, recovery::from_vector(&outcome.best), &cfg.recovery);
         }
     }
     let q_new = validate_recovery(task, state, r, &mut rng)?;
@@ -284,7 +351,7 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
     let idx = state.index(r);
     state.recoveries[idx].q = q;
     state.graph.recovery_success[r.0][r.1] = Some(q);
-    let vof = state.graph.value_of_failures()?;
+    let vof = state.allocation_graph().value_of_failures()?;
     state.allocation.record(r, q, vof_before, vof)?;
     let log = RoundLog {
         query,

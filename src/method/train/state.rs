@@ -66,4 +66,14 @@ impl TrainingState {
     pub fn targets(&self) -> usize {
         self.chain.preconditions.len()
     }
+
+    /// The graph the allocator plans over: the hand-engineered edges in it only when the
+    /// configuration says so.
+    pub fn allocation_graph(&self) -> SkillGraph {
+        if self.config.graph.heuristic_edges {
+            self.graph.clone()
+        } else {
+            self.graph.without_heuristics()
+        }
+    }
 }

@@ -1,16 +1,90 @@
 //! The paper's hand-engineered recoveries, as skills like any other (so they drive the same
 //! `Robot` code): recover-to-start opens the gripper and moves straight back to the start pose;
 //! recover-to-prev moves straight to a state of the failed skill's precondition, drawn from its
-//! D+ in the current handle estimate's frame, opening or closing the gripper to match. Neither
-//! uses a learned recovery; recover-to-prev uses the precondition's D+, as the paper defines it.
+//! D+ in the current handle estimate's frame, opening or closing the gripper to match; retry runs
+//! the failed nominal skill again. None uses a learned recovery; recover-to-prev uses the
+//! precondition's D+, as the paper defines it. The skill graph can hold each as an edge out of a
+//! failure mode, so value iteration weighs them against the learned recoveries.
 
 use crate::method::features;
-use crate::method::precondition::Precondition;
+use crate::method::precondition::{Chain, Precondition};
 use crate::robot::hardware::Robot;
 use crate::robot::skills::{CLOSED_BELOW, Frame, Skill, Waypoint};
 use crate::robot::task::{Belief, Task};
 use nalgebra::{DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// A hand-engineered recovery, ordered as the skill graph breaks a tie between them: the one
+/// that needs least of the state first (recover-to-start needs nothing of it; recover-to-prev
+/// the precondition and the handle estimate; retry the failed skill to work from where it
+/// failed).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Heuristic {
+    /// Open the gripper and straight back to the start pose.
+    RecoverToStart,
+    /// Straight to a state of the failed skill's precondition.
+    RecoverToPrev,
+    /// The failed nominal skill again.
+    Retry,
+}
+
+impl Heuristic {
+    pub const ALL: [Heuristic; 3] = [
+        Heuristic::RecoverToStart,
+        Heuristic::RecoverToPrev,
+        Heuristic::Retry,
+    ];
+
+    /// Its own validation stream per failure mode (fixed, whatever the order above).
+    pub fn stream(self) -> u64 {
+        match self {
+            Heuristic::Retry => 0,
+            Heuristic::RecoverToPrev => 1,
+            Heuristic::RecoverToStart => 2,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Heuristic::Retry => "retry",
+            Heuristic::RecoverToPrev => "recover-to-prev",
+            Heuristic::RecoverToStart => "recover-to-start",
+        }
+    }
+
+    /// The precondition it aims for after nominal skill `failed` failed (the goal is
+    /// `failed + 1` when the last skill is retried).
+    pub fn target(self, failed: usize) -> usize {
+        match self {
+            Heuristic::Retry => failed + 1,
+            Heuristic::RecoverToPrev => failed,
+            Heuristic::RecoverToStart => 0,
+        }
+    }
+
+    /// Runs it on `robot` from `belief` after nominal skill `failed` failed (`rng`: the draw of
+    /// recover-to-prev's target).
+    pub fn run<R: Robot + ?Sized, G: Rng + ?Sized>(
+        self,
+        task: &Task,
+        robot: &mut R,
+        chain: &Chain,
+        failed: usize,
+        belief: &Belief,
+        rng: &mut G,
+    ) -> Result<(), R::Error> {
+        match self {
+            Heuristic::Retry => task.run_nominal(robot, failed, belief),
+            Heuristic::RecoverToPrev => {
+                recover_to_precondition(task, robot, &chain.preconditions[failed], belief, rng)
+                    .map(|_| ())
+            }
+            Heuristic::RecoverToStart => recover_to_start(task, robot),
+        }
+    }
+}
 
 /// Draws from D+ before recover-to-prev settles for its mean.
 const DRAWS: usize = 100;
