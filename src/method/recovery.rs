@@ -4,12 +4,27 @@
 //! parameters from the template REPS starts at for each state.
 
 use crate::method::features::{Standardizer, features};
-use crate::method::train::RecoveryConfig;
 use crate::robot::kinematics;
 use crate::robot::skills::RECOVERY_DIM;
 use crate::robot::world::WorldState;
 use nalgebra::{DVector, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+/// Settings of the recoveries' kNN and their validation.
+pub struct RecoveryConfig {
+    /// k of the kNN regression (paper and authors: 3).
+    pub neighbours: usize,
+    /// Validation rollouts that estimate q after each query.
+    pub validation_rollouts: usize,
+    /// Whether the kNN regresses each REPS solution's residual from the template REPS started
+    /// at for its state (and adds it to the new state's template) rather than the parameters
+    /// themselves (the paper). The template follows the believed handle; a residual carries over
+    /// to states the solutions' start TCP poses did not.
+    #[serde(default)]
+    pub residuals: bool,
+}
 
 /// One REPS query's result: a start state and the parameters that recover from it (or their
 /// residual from the state's template).

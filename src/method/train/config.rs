@@ -6,24 +6,10 @@ use crate::method::allocate::Allocator;
 use crate::method::cluster::ClusteringConfig;
 use crate::method::discovery::DiscoveryConfig;
 use crate::method::precondition::ChainingConfig;
+use crate::method::recovery::RecoveryConfig;
 use crate::method::reps::RepsOptions;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RecoveryConfig {
-    /// k of the kNN regression (paper and authors: 3).
-    pub neighbours: usize,
-    /// Validation rollouts that estimate q after each query.
-    pub validation_rollouts: usize,
-    /// Whether the kNN regresses each REPS solution's residual from the template REPS started
-    /// at for its state (and adds it to the new state's template) rather than the parameters
-    /// themselves (the paper). The template follows the believed handle; a residual carries over
-    /// to states the solutions' start TCP poses did not.
-    #[serde(default)]
-    pub residuals: bool,
-}
 
 /// Which allocator spends the budget.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

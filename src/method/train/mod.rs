@@ -28,9 +28,7 @@ mod config;
 mod state;
 
 use checkpoint::{Model, ModelError};
-pub use config::{
-    AllocationConfig, AllocatorName, EvaluationConfig, GraphConfig, RecoveryConfig, TrainConfig,
-};
+pub use config::{AllocationConfig, AllocatorName, EvaluationConfig, GraphConfig, TrainConfig};
 pub use state::{RoundLog, TrainingState};
 
 /// Stream offset that keeps training's random streams apart from discovery's and chaining's.
