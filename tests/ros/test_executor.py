@@ -486,7 +486,7 @@ def test_an_evaluation_through_the_nodes_records_every_episode(work):
     compared = json.loads((logs / "evaluation.json").read_text())
     names = sorted(b.name for b in bags.iterdir())
     strategies = sorted(c["strategy"] for c in compared)
-    assert names == [f"{s}-0-000.mcap" for s in strategies], names
+    assert names == sorted(f"{s}-0-000.mcap" for s in strategies), names
     for c in compared:
         with open(bags / f"{c['strategy']}-0-000.mcap", "rb") as f:
             meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
