@@ -154,7 +154,8 @@ fn a_killed_run_resumes_to_the_same_model_file() {
     );
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
 
-    // The model evaluates: one object with every strategy, rates within [0, 1].
+    // The model evaluates: one object with every strategy, its figures consistent with each
+    // other.
     let o = reskill(&[
         "evaluate",
         "--model",
@@ -223,6 +224,47 @@ fn a_killed_run_resumes_to_the_same_model_file() {
         };
         assert_eq!(total("by_failure_mode"), total("by_failure_kind"), "{s}");
         assert!(total("by_failure_mode").0 <= 6);
+    }
+    // Every strategy but open-loop runs the nominal skills alike up to an episode's first
+    // failure: the same episodes fail first, in the same modes, and no-recovery opens none of
+    // them; what a strategy opens is what no-recovery opens plus what it recovered.
+    let rate = |s: &str| v["strategies"][s]["success_rate"].as_f64().unwrap();
+    let first_failures = |s: &str| -> Vec<(String, u64)> {
+        let by = v["by_failure_mode"][s].as_object().unwrap();
+        by.iter()
+            .map(|(m, c)| (m.clone(), c["episodes"].as_u64().unwrap()))
+            .collect()
+    };
+    let recovered = |s: &str| -> u64 {
+        let by = v["by_failure_mode"][s].as_object().unwrap();
+        by.values().map(|c| c["door_open"].as_u64().unwrap()).sum()
+    };
+    assert_eq!(recovered("no-recovery"), 0);
+    for s in &strategies[..8] {
+        assert_eq!(first_failures(s), first_failures("no-recovery"), "{s}");
+        let opened = 6.0 * rate(s);
+        assert!(
+            (opened - (6.0 * rate("no-recovery") + recovered(s) as f64)).abs() < 1e-9,
+            "{s}: {opened} doors opened"
+        );
+    }
+    // The paired differences are the differences of the rates and mean costs (every seed has
+    // as many episodes).
+    for (by, against) in [
+        ("learned", "paired"),
+        ("learned+heuristics", "paired_with_heuristics"),
+    ] {
+        for (s, p) in v[against].as_object().unwrap() {
+            for (key, paired) in [("success_rate", "success"), ("cost_m", "cost_m")] {
+                let d = v["strategies"][by][key].as_f64().unwrap()
+                    - v["strategies"][s.as_str()][key].as_f64().unwrap();
+                let mean = p[paired]["mean"].as_f64().unwrap();
+                assert!(
+                    (mean - d).abs() < 1e-9,
+                    "{by} - {s} {key}: {mean} against {d}"
+                );
+            }
+        }
     }
 
     // The report writes the table, both plots and the model's skill graph.

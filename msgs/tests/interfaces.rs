@@ -440,13 +440,10 @@ fn every_own_definition_has_a_rust_type_and_is_built() {
 
 #[test]
 fn standard_types_match_the_installed_definitions() {
-    let Some(prefixes) = std::env::var_os("AMENT_PREFIX_PATH") else {
-        eprintln!(
-            "note: AMENT_PREFIX_PATH is unset: the standard types were not checked \
-             (source target/ros/env.sh after scripts/ros-env)"
-        );
-        return;
-    };
+    let prefixes = std::env::var_os("AMENT_PREFIX_PATH").expect(
+        "AMENT_PREFIX_PATH is unset, so the standard types cannot be checked against ROS 2's \
+         definitions: run scripts/ros-env, then source target/ros/env.sh",
+    );
     let shares: Vec<PathBuf> = std::env::split_paths(&prefixes)
         .map(|p| p.join("share"))
         .collect();

@@ -53,6 +53,14 @@ pub enum GraphError {
         targets: usize,
     },
     #[error(
+        "`heuristics[{m}]` lists {heuristic} after {before}: each hand-engineered recovery at most once, in the order recover-to-start, recover-to-prev, retry"
+    )]
+    HeuristicOrder {
+        m: usize,
+        heuristic: &'static str,
+        before: &'static str,
+    },
+    #[error(
         "value iteration did not converge after {sweeps} sweeps (last change {change}): a cycle of recoveries never reaches the goal or Fail"
     )]
     NotConverged { sweeps: usize, change: f64 },
@@ -228,6 +236,14 @@ impl SkillGraph {
                 }
                 check_probability(|| format!("heuristics[{f}][{e}].q"), edge.q)?;
             }
+            // The order is the tie order of value iteration's choice.
+            if let Some(w) = edges.windows(2).find(|w| w[0].heuristic >= w[1].heuristic) {
+                return Err(GraphError::HeuristicOrder {
+                    m: f,
+                    heuristic: w[1].heuristic.name(),
+                    before: w[0].heuristic.name(),
+                });
+            }
         }
         for (f, &size) in self.failure_sizes.iter().enumerate() {
             check_nonnegative(&format!("failure_sizes[{f}]"), size)?;
@@ -249,12 +265,13 @@ impl SkillGraph {
     }
 
     /// The edges out of failure mode `f`: its hand-engineered recoveries first, in their order
-    /// (a known motion wins a tie), then the learned ones by target.
+    /// (a known motion wins a tie; `validate` holds them to it), then the learned ones by
+    /// target.
     pub fn edges(&self, f: usize) -> impl Iterator<Item = (Edge, usize, f64)> + '_ {
-        let mut heuristics: Vec<_> = self.heuristics.get(f).into_iter().flatten().collect();
-        heuristics.sort_by_key(|h| h.heuristic);
-        heuristics
+        self.heuristics
+            .get(f)
             .into_iter()
+            .flatten()
             .map(|h| (Edge::Heuristic(h.heuristic), h.target, h.q))
             .chain(
                 self.recovery_success[f]
@@ -503,6 +520,13 @@ mod tests {
         }]];
         let e = g.validate().unwrap_err().to_string();
         assert!(e.contains("heuristics[0]") && e.contains("retry"), "{e}");
+        // So is one out of the tie order.
+        g.heuristics = vec![vec![retry, start(0.9)]];
+        let e = g.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("heuristics[0]") && e.contains("recover-to-start after retry"),
+            "{e}"
+        );
     }
 
     #[test]

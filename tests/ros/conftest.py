@@ -11,6 +11,9 @@ import time
 
 import pytest
 import rclpy
+from rclpy.action import ActionClient
+
+from reskill_msgs.action import ExecuteTask
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 BIN = ROOT / "target" / "release"
@@ -92,7 +95,7 @@ class Sim:
 DOMAINS = {"test_agreement": 11, "test_bags": 12, "test_evaluation_bags": 13,
            "test_executor": 14, "test_interfaces": 15, "test_learning_nodes": 16,
            "test_path_inputs": 17, "test_sample_bags": 18, "test_sim": 19, "test_trainer": 20,
-           "test_franka_cell": 21, "test_drop_in": 22}
+           "test_franka_cell": 21, "test_drop_in": 22, "test_faults": 23}
 OTHER_DOMAIN = 30
 
 
@@ -110,10 +113,47 @@ def ros_domain(request):
     return domain
 
 
-@pytest.fixture(scope="module")
-def rcl(ros_domain):
+def peer(name):
+    """An rclpy node on the module's domain, for a fixture to yield from. A module with a
+    launched set starts it once the set is up and matched: its discovery then meets every node
+    already there (rclpy's graph misses nodes announced while its own discovery starts up)."""
     rclpy.init()
-    node = rclpy.create_node("reskill_test_peer")
+    node = rclpy.create_node(name)
     yield node
     node.destroy_node()
     rclpy.try_shutdown()
+
+
+@pytest.fixture(scope="module")
+def rcl(ros_domain):
+    yield from peer("reskill_test_peer")
+
+
+@pytest.fixture(scope="module")
+def executor(rcl, launch):
+    """An action client of /reskill/execute_task, in a module whose `launch` starts the set."""
+    client = ActionClient(rcl, ExecuteTask, "/reskill/execute_task")
+    assert client.wait_for_server(timeout_sec=20), "no /reskill/execute_task"
+    return client
+
+
+def send(rcl, client, goal, on_feedback=None):
+    """Sends `goal` until it is accepted: the server runs one goal at a time, and a goal sent
+    to a restarted server before discovery matched it is lost."""
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        sent = client.send_goal_async(goal, feedback_callback=on_feedback)
+        try:
+            wait_for(sent.done, 5, "goal response", spin=rcl)
+        except AssertionError:
+            continue
+        if sent.result().accepted:
+            return sent.result()
+        time.sleep(0.5)
+    raise AssertionError("goal never accepted")
+
+
+def result_of(rcl, handle, timeout=120):
+    r = handle.get_result_async()
+    wait_for(r.done, timeout, "task result", spin=rcl)
+    return r.result()

@@ -2,12 +2,14 @@
 every strategy's episodes through /reskill/execute_task, the sim in lockstep, the protocol
 estimator with the door's angles from the sim, as the in-process belief has them) and in-process
 over the same seeds and door placements: the success rates (the judge's, from the ground truth)
-agree within sampling error, and what the executor believed at each episode's end is what the
-judge saw. The perception draws differ (the sim's stream against the in-process one), so the
-episodes are not paired; the check allows three standard errors of the difference of two
+agree within sampling error, each strategy's and all of them pooled, the nominal skills travel
+as far, and what the executor believed at each episode's end is what the judge saw. The
+perception draws differ (the sim's stream against the in-process one), so the episodes are not
+paired; the bound is the launcher's own: two standard errors of the difference of two
 independent rates, or one episode."""
 
 import json
+import math
 import subprocess
 
 from conftest import BIN, ROOT, start
@@ -17,25 +19,42 @@ STRATEGIES = ["learned", "learned+heuristics", "retry", "recover-to-prev", "reco
               "learned-to-prev", "learned-to-start", "no-recovery", "open-loop"]
 
 
+SEEDS, EPISODES = 2, 10
+N = SEEDS * EPISODES
+
+
+def within(a, b, n, episodes=1):
+    """Whether rates `a` and `b` of `n` episodes each differ by no more than two standard errors
+    of their difference (independent samples), or `episodes` episodes."""
+    se = math.sqrt((a * (1 - a) + b * (1 - b)) / n)
+    return abs(a - b) <= max(2 * se, episodes / n) + 1e-9
+
+
 def test_every_strategy_through_the_nodes_agrees_with_in_process(ros_domain, tmp_path):
     model = tmp_path / "model.json"
     subprocess.run([str(BIN / "reskill"), "train", "--config", TINY, "--out", str(model)],
                    check=True, capture_output=True, timeout=600)
     p = start([str(BIN / "reskill"), "launch", "--model", str(model), "--evaluate",
-               "--door-sensing", "--seeds", "2", "--episodes", "6", "--logs",
+               "--door-sensing", "--seeds", str(SEEDS), "--episodes", str(EPISODES), "--logs",
                str(tmp_path / "logs")], ros_domain,
               stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    out, _ = p.communicate(timeout=900)
+    out, _ = p.communicate(timeout=1500)
     assert p.returncode == 0, out
     rows = json.loads((tmp_path / "logs" / "evaluation.json").read_text())
     assert [r["strategy"] for r in rows] == STRATEGIES
     for r in rows:
-        assert r["episodes"] == 12
-        d = abs(r["nodes_success"] - r["in_process_success"])
-        assert d <= max(3 * r["standard_error"], 1 / 12) + 1e-9, (r, out)
-        assert 0.3 < r["nodes_cost_m"] < 3.0, r
+        assert r["episodes"] == N
+        a, b = r["nodes_success"], r["in_process_success"]
+        assert within(a, b, N) and r["within_sampling_error"], (r, out)
         c = r["believed_vs_true"]
-        assert sum(c.values()) == 12, r
+        assert sum(c.values()) == N, r
         assert c["believed_open_but_shut"] + c["believed_shut_but_open"] <= 1, r
+    # Pooled, a shift of a few points in every strategy shows.
+    pooled = [sum(r[k] for r in rows) / len(rows) for k in ("nodes_success", "in_process_success")]
+    assert within(*pooled, N * len(rows), episodes=2), (pooled, out)
+    # The nominal skills alone (no recovery runs) travel as far through the nodes as in-process.
+    for r in rows:
+        if r["strategy"] in ("open-loop", "no-recovery"):
+            assert abs(r["nodes_cost_m"] / r["in_process_cost_m"] - 1) < 0.1, r
     # The table says the same, and where the model and logs are.
     assert "| learned |" in out and str(model) in out

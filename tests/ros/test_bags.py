@@ -3,16 +3,18 @@ Python MCAP readers (mcap, mcap-ros2-support) and by rclpy's deserializer: rosba
 schemas, channels, QoS metadata, zstd chunks, statistics and the rosbag2 metadata record; a
 recorder killed mid-recording leaves its completed chunks readable; bad input is refused."""
 
+import json
 import signal
+import struct
 import sys
 import subprocess
-import time
 
 import pytest
 import yaml
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
-from mcap.records import Message
+from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
+from mcap.records import Channel, Message
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message
 
@@ -20,7 +22,7 @@ from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from reskill_msgs.msg import Belief, WorldState
 from sensor_msgs.msg import JointState
 
-from conftest import BIN, ROOT, Sim, start
+from conftest import BIN, ROOT, Sim, start, wait_for
 
 TOPICS = {
     "/franka/joint_states": JointState,
@@ -106,20 +108,64 @@ def test_a_recorded_bag_reads_in_the_mcap_readers_and_rclpy(ros_domain, streams,
     assert f"{decoded} messages" in stdout
 
 
+def complete_messages(path):
+    """The messages of a bag that ends without its summary (a killed recorder, a cut file):
+    every one in its complete chunks, decoded by rclpy, as (topic, message)."""
+    topics, messages = {}, []
+    with open(path, "rb") as f:
+        try:
+            for r in StreamReader(f).records:
+                if isinstance(r, Channel):
+                    topics[r.id] = r.topic
+                elif isinstance(r, Message):
+                    topic = topics[r.channel_id]
+                    messages.append((topic, deserialize_message(r.data, TOPICS[topic])))
+        except (EndOfFile, RecordLengthLimitExceeded, struct.error):
+            # Where the file stops: in a record, in a record's length (the reader's struct
+            # unpack then fails), or in the chunk being written (its length field still the
+            # placeholder the writer fills in when the chunk closes).
+            pass
+    return messages
+
+
+def played(path, *args):
+    """`reskill play` on the playback domain: its exit status, the count it says it played and
+    its stderr."""
+    player = start([str(BIN / "reskill"), "play", str(path), *args], PLAY_DOMAIN,
+                   stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    said, err = player.communicate(timeout=60)
+    return player.returncode, int(said.split()[0]) if said else None, err
+
+
 def test_a_killed_recorder_leaves_its_completed_chunks_readable(ros_domain, streams, tmp_path):
     out = tmp_path / "killed.mcap"
     p = record(ros_domain, out)
-    time.sleep(4.0)
+    # Chunks are flushed every second: kill it once a few are on disk.
+    wait_for(lambda: out.exists() and out.stat().st_size > 200_000, 30, "the recorder's chunks")
     p.send_signal(signal.SIGKILL)
     p.wait(timeout=10)
-    messages = 0
-    with open(out, "rb") as f:
-        try:
-            for r in StreamReader(f).records:
-                messages += isinstance(r, Message)
-        except Exception:
-            pass  # the file ends where the recorder died, without its summary
-    assert messages > 100, messages
+    messages = complete_messages(out)
+    assert len(messages) > 100, len(messages)
+    assert {t for t, _ in messages} == set(TOPICS)
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+              for t, m in messages if t == "/franka/joint_states"]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    # Played, it gives every complete message and says where it stopped.
+    status, n, err = played(out, "--rate", "20", "--delay", "0")
+    assert status == 0 and "unreadable record" in err, err
+    assert n == len(messages), (n, len(messages))
+    # Replayed through a model: without the gripper's states (not among the topics recorded
+    # here) it judges the recorded beliefs, every one in the completed chunks.
+    r = subprocess.run([str(BIN / "reskill"), "replay", str(out), "--model",
+                        str(ROOT / "bags" / "model.json"), "--json", "--params",
+                        str(ROOT / "config" / "nodes.yaml")], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0 and "unreadable record" in r.stderr, r.stderr
+    assert "judging the recorded beliefs" in r.stderr, r.stderr
+    report = json.loads(r.stdout)
+    beliefs = sum(t == "/reskill/belief" for t, _ in messages)
+    assert not report["estimated"] and report["beliefs"] == beliefs > 0, (report, beliefs)
+    assert sum(report["failure"].values()) == beliefs - len(report["refused"]), report
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -181,16 +227,14 @@ def test_a_bag_plays_back_with_clock_on_another_domain(ros_domain, streams, tmp_
     counts = {summary.channels[k].topic: n
               for k, n in summary.statistics.channel_message_counts.items()}
     end_ns = summary.statistics.message_end_time
-    domain = PLAY_DOMAIN
-    listener = start([sys.executable, "-c", SUBSCRIBER, "15"], domain, stdout=subprocess.PIPE,
+    listener = start([sys.executable, "-c", SUBSCRIBER, "15"], PLAY_DOMAIN, stdout=subprocess.PIPE,
                      stderr=subprocess.PIPE)
     assert listener.stdout.readline().strip() == "ready"
-    time.sleep(2.0)
-    player = start([str(BIN / "reskill"), "play", str(out), "--rate", "2", "--delay", "3"], domain,
-                   stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    said, err = player.communicate(timeout=60)
-    assert player.returncode == 0, err
-    assert f"{sum(counts.values())} messages played" in said
+    # The player's delay is the matching time any new ROS 2 publisher needs; every belief
+    # heard below says it sufficed.
+    status, n, err = played(out, "--rate", "2", "--delay", "3")
+    assert status == 0, err
+    assert n == sum(counts.values())
     heard, _ = listener.communicate(timeout=60)
     beliefs, clocks, last_clock = map(int, heard.split())
     assert beliefs == counts["/reskill/belief"], (beliefs, counts)
@@ -204,21 +248,22 @@ def test_a_cut_off_bag_plays_what_it_has_and_other_files_are_refused(ros_domain,
                "/reskill/belief", "--duration", "3"], ros_domain, stdout=subprocess.PIPE,
               stderr=subprocess.PIPE)
     p.communicate(timeout=60)
+    assert p.returncode == 0
     cut = tmp_path / "cut.mcap"
     data = out.read_bytes()
     cut.write_bytes(data[: len(data) * 2 // 3])
-    domain = PLAY_DOMAIN
-    player = start([str(BIN / "reskill"), "play", str(cut), "--rate", "10"], domain,
-                   stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    said, err = player.communicate(timeout=60)
-    assert player.returncode == 0 and "unreadable record" in err, err
-    assert int(said.split()[0]) > 0
+    with open(out, "rb") as f:
+        total = make_reader(f).get_summary().statistics.message_count
+    # Playback reaches the cut: every message before it, none after.
+    before = len(complete_messages(cut))
+    assert 0 < before < total, (before, total)
+    status, n, err = played(cut, "--rate", "10", "--delay", "0")
+    assert status == 0 and "unreadable record" in err, err
+    assert n == before, (n, before)
     text = tmp_path / "notes.mcap"
     text.write_text("not a bag")
     for args, needle in [([str(text)], "not an MCAP file"),
                          ([str(out), "--rate", "0"], "--rate"),
                          ([str(tmp_path / "absent.mcap")], "absent.mcap")]:
-        p = start([str(BIN / "reskill"), "play", *args], domain, stdout=subprocess.PIPE,
-                  stderr=subprocess.PIPE)
-        _, err = p.communicate(timeout=30)
-        assert p.returncode == 2 and needle in err, err
+        status, _, err = played(*args)
+        assert status == 2 and needle in err, err

@@ -16,7 +16,6 @@ import subprocess
 import time
 
 import pytest
-import rclpy
 import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -29,7 +28,8 @@ from rcl_interfaces.msg import Log
 from reskill_msgs.msg import Belief, ModelInfo, SkillEvent, WorldState
 from reskill_msgs.srv import LoadModel
 
-from conftest import BIN, DOMAINS, OTHER_DOMAIN, ROOT, child_of, python, start, wait_for
+from conftest import (BIN, DOMAINS, OTHER_DOMAIN, ROOT, child_of, peer, python, result_of, send,
+                      start, wait_for)
 
 TINY = str(ROOT / "tests" / "data" / "train-tiny.yaml")
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -63,42 +63,7 @@ def launch(ros_domain, work):
 
 @pytest.fixture(scope="module")
 def rcl(launch):
-    """The rclpy peer, started once the set is up and matched: its discovery meets every node
-    already there (rclpy's graph misses nodes announced while its own discovery starts up)."""
-    rclpy.init()
-    node = rclpy.create_node("reskill_test_peer")
-    yield node
-    node.destroy_node()
-    rclpy.try_shutdown()
-
-
-@pytest.fixture(scope="module")
-def executor(rcl, launch):
-    client = ActionClient(rcl, ExecuteTask, "/reskill/execute_task")
-    assert client.wait_for_server(timeout_sec=20), "no /reskill/execute_task"
-    return client
-
-
-def send(rcl, client, goal, on_feedback=None):
-    """Sends `goal` until it is accepted: the server runs one goal at a time, and a goal sent
-    to a restarted server before discovery matched it is lost."""
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        sent = client.send_goal_async(goal, feedback_callback=on_feedback)
-        try:
-            wait_for(sent.done, 5, "goal response", spin=rcl)
-        except AssertionError:
-            continue
-        if sent.result().accepted:
-            return sent.result()
-        time.sleep(0.5)
-    raise AssertionError("goal never accepted")
-
-
-def result_of(rcl, handle, timeout=120):
-    r = handle.get_result_async()
-    wait_for(r.done, timeout, "task result", spin=rcl)
-    return r.result()
+    yield from peer("reskill_test_peer")
 
 
 def task(strategy, sigma=0.0, episode=0, **kw):
@@ -146,7 +111,8 @@ def test_an_exact_estimate_opens_the_door_naming_each_skill(rcl, executor):
     sub = rcl.create_subscription(SkillEvent, "/reskill/skill_events", events.append, RELIABLE)
     tracked = rcl.create_subscription(Belief, "/reskill/belief", beliefs.append, DEEP)
     truth = rcl.create_subscription(WorldState, "/reskill/sim/world_state", truths.append, DEEP)
-    time.sleep(1.0)
+    wait_for(lambda: all(x.get_publisher_count() > 0 for x in (sub, tracked, truth)), 20,
+             "the executor, estimator and sim matched", spin=rcl)
     feedback = []
     r = result_of(rcl, send(rcl, executor, task("open-loop"),
                             lambda m: feedback.append(m.feedback)))
@@ -263,28 +229,61 @@ def test_the_sim_killed_mid_goal_aborts_it_and_is_restarted(rcl, launch, executo
     assert r.status == 4 and r.result.success, r.result.message
 
 
-def test_a_model_trained_through_the_trainer_is_used_without_a_restart(rcl, executor, work):
-    models = []
-    sub = rcl.create_subscription(ModelInfo, "/reskill/model", models.append, LATCHED)
+@pytest.fixture(scope="module")
+def trained(rcl, executor, work):
+    """The tiny model, trained through /reskill/train_recoveries: its path and the result's
+    model. Tests that need a model take it from here, whichever of them runs first."""
     trainer = ActionClient(rcl, TrainRecoveries, "/reskill/train_recoveries")
     assert trainer.wait_for_server(timeout_sec=20)
-    out = str(work / "model.json")
-    sent = trainer.send_goal_async(TrainRecoveries.Goal(profile=TINY, seed=-1, out=out))
+    out = work / "model.json"
+    sent = trainer.send_goal_async(TrainRecoveries.Goal(profile=TINY, seed=-1, out=str(out)))
     wait_for(sent.done, 20, "training goal response", spin=rcl)
     r = result_of(rcl, sent.result(), timeout=600)
     assert r.status == 4 and r.result.success, r.result.message
-    sha = r.result.model.sha256
-    wait_for(lambda: any(m.sha256 == sha for m in models), 20, "the model announced", spin=rcl)
+    trainer.destroy()
+    return out, r.result.model
+
+
+def with_model(rcl, trained):
+    """Makes the trained model the current one (a test before may have announced another) and
+    returns its sha256 once /reskill/model announces it."""
+    path, model = trained
+    load = rcl.create_client(LoadModel, "/reskill/load_model")
+    assert load.wait_for_service(timeout_sec=20)
+    answer = load.call_async(LoadModel.Request(path=str(path)))
+    wait_for(answer.done, 20, "the load_model answer", spin=rcl)
+    assert answer.result().success, answer.result().message
+    rcl.destroy_client(load)
+    run_with(rcl, model.sha256)
+    return model.sha256
+
+
+def run_with(rcl, sha, episode=6):
+    """A learned episode run with the model `sha`, once the executor, the monitor and the
+    classifier have each loaded it as it was announced: its result and feedback."""
+    executor = ActionClient(rcl, ExecuteTask, "/reskill/execute_task")
 
     def learned():
         feedback = []
-        res = result_of(rcl, send(rcl, executor, task("learned", sigma=0.0, episode=6),
+        res = result_of(rcl, send(rcl, executor, task("learned", sigma=0.0, episode=episode),
                                   lambda m: feedback.append(m.feedback)))
         return res, feedback
+    found = wait_for(lambda: (lambda x: x if x[0].result.model_sha256 == sha and
+                              x[0].status == 4 else None)(learned()), 90,
+                     "a learned episode run with the model")
+    executor.destroy()
+    return found
+
+
+def test_a_model_trained_through_the_trainer_is_used_without_a_restart(rcl, executor, trained):
+    models = []
+    sub = rcl.create_subscription(ModelInfo, "/reskill/model", models.append, LATCHED)
+    path, model = trained
+    sha = model.sha256
+    assert model.loaded and model.path == str(path)
+    wait_for(lambda: any(m.sha256 == sha for m in models), 20, "the model announced", spin=rcl)
     # The executor, monitor and classifier each load the announced model as it comes.
-    res, feedback = wait_for(lambda: (lambda x: x if x[0].result.model_sha256 == sha and
-                                      x[0].status == 4 else None)(learned()), 90,
-                             "a learned episode run with the trained model")
+    res, feedback = run_with(rcl, sha)
     assert res.status == 4 and res.result.success, res.result.message
     assert [f.skill for f in feedback] == NOMINAL
     s = feedback[0].symbolic_state
@@ -293,13 +292,15 @@ def test_a_model_trained_through_the_trainer_is_used_without_a_restart(rcl, exec
     rcl.destroy_subscription(sub)
 
 
-def test_a_corrupt_model_is_refused_and_the_executor_keeps_its_model(rcl, executor, work):
+def test_a_corrupt_model_is_refused_and_the_executor_keeps_its_model(rcl, executor, work,
+                                                                      trained):
+    with_model(rcl, trained)
     logs = []
     sub = rcl.create_subscription(Log, "/rosout", logs.append, RELIABLE)
     models = []
     latest = rcl.create_subscription(ModelInfo, "/reskill/model", models.append, LATCHED)
-    wait_for(lambda: models, 20, "the current model", spin=rcl)
-    current = models[-1]
+    current = wait_for(lambda: next((m for m in models if m.path == str(trained[0])), None),
+                       20, "the trained model announced", spin=rcl)
     corrupt = work / "corrupt.json"
     corrupt.write_text("{not a model")
     load = rcl.create_client(LoadModel, "/reskill/load_model")
@@ -324,23 +325,30 @@ def test_a_corrupt_model_is_refused_and_the_executor_keeps_its_model(rcl, execut
     rcl.destroy_client(load)
 
 
+def recording(rcl, topics):
+    """Whether `reskill record` has a subscription on every topic in the graph."""
+    return all(any(i.node_name == "reskill_record" for i in rcl.get_subscriptions_info_by_topic(t))
+               for t in topics)
+
+
 def test_a_recorded_episode_replays_through_its_model_to_the_same_judgements(
-        rcl, executor, ros_domain, work):
+        rcl, executor, ros_domain, work, trained):
+    model = str(trained[0])
+    sha = with_model(rcl, trained)
     bag = work / "episode.mcap"
+    topics = ["/reskill/belief", "/reskill/symbolic_state", "/reskill/skill_events",
+              "/reskill/sim/world_state"]
     recorder = start([str(BIN / "reskill"), "record", "--out", str(bag), "--topics",
-                      "/reskill/belief,/reskill/symbolic_state,/reskill/skill_events,"
-                      "/reskill/sim/world_state"], ros_domain, stdout=subprocess.PIPE,
+                      ",".join(topics)], ros_domain, stdout=subprocess.PIPE,
                      stderr=subprocess.PIPE)
-    time.sleep(3.0)  # the recorder's subscriptions match
+    wait_for(lambda: recording(rcl, topics), 30, "the recorder's subscriptions", spin=rcl)
     r = result_of(rcl, send(rcl, executor, task("learned", sigma=0.02, episode=9)))
-    assert r.status == 4, r.result.message
-    time.sleep(1.0)
+    assert r.status == 4 and r.result.model_sha256 == sha, r.result.message
     recorder.send_signal(signal.SIGINT)
     _, err = recorder.communicate(timeout=30)
     assert recorder.returncode == 0, err
-    out = subprocess.run([str(BIN / "reskill"), "replay", str(bag), "--model",
-                          str(work / "model.json"), "--json"], capture_output=True, text=True,
-                         timeout=120)
+    out = subprocess.run([str(BIN / "reskill"), "replay", str(bag), "--model", model, "--json"],
+                         capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     # Without the observations and robot states, replay judges the recorded beliefs.
     assert "judging the recorded beliefs" in out.stderr
@@ -365,12 +373,14 @@ def test_a_recorded_episode_replays_through_its_model_to_the_same_judgements(
                  "/reskill/skill_events", "--duration", "1"], ros_domain,
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     rec.communicate(timeout=30)
-    bad = subprocess.run([str(BIN / "reskill"), "replay", str(empty), "--model",
-                          str(work / "model.json")], capture_output=True, text=True, timeout=60)
+    bad = subprocess.run([str(BIN / "reskill"), "replay", str(empty), "--model", model],
+                         capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "/reskill/belief" in bad.stderr, bad.stderr
 
 
-def test_a_goal_with_a_bag_records_its_episode_with_the_facts(rcl, executor, work):
+def test_a_goal_with_a_bag_records_its_episode_with_the_facts(rcl, executor, work, trained):
+    model = str(trained[0])
+    sha = with_model(rcl, trained)
     bag = work / "goal-episode.mcap"
     r = result_of(rcl, send(rcl, executor, task("learned", sigma=0.02, episode=4, bag=str(bag))))
     assert r.status == 4, r.result.message
@@ -401,10 +411,9 @@ def test_a_goal_with_a_bag_records_its_episode_with_the_facts(rcl, executor, wor
         ("learned", "7", "4")
     assert facts["reskill.outcome"] == ("door open" if r.result.success else "door shut")
     assert json.loads(facts["reskill.skills"]) == list(r.result.skills)
-    assert facts["reskill.model_sha256"] == r.result.model_sha256 != ""
-    out = subprocess.run([str(BIN / "reskill"), "replay", str(bag), "--model",
-                          str(work / "model.json"), "--json"], capture_output=True, text=True,
-                         timeout=120)
+    assert facts["reskill.model_sha256"] == r.result.model_sha256 == sha
+    out = subprocess.run([str(BIN / "reskill"), "replay", str(bag), "--model", model, "--json"],
+                         capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)
     replayed = [e for e in report["episodes"] if e["strategy"] == "learned"]
@@ -418,9 +427,9 @@ def test_a_goal_with_a_bag_records_its_episode_with_the_facts(rcl, executor, wor
     assert report["symbolic_compared"] > 100
     assert report["symbolic_identical"] >= 0.99 * report["symbolic_compared"]
     # The model judges the recorded beliefs as it did live, every one.
-    out = subprocess.run([str(BIN / "reskill"), "replay", str(bag), "--model",
-                          str(work / "model.json"), "--json", "--recorded-beliefs"],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run([str(BIN / "reskill"), "replay", str(bag), "--model", model, "--json",
+                          "--recorded-beliefs"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
     judged = json.loads(out.stdout)
     assert judged["symbolic_identical"] == judged["symbolic_compared"] > 100
     # A bag is never written over: a second goal into it is refused, the first bag kept.
@@ -476,9 +485,9 @@ def test_launch_refuses_bad_input_naming_it(ros_domain, args, needle):
 EVALUATION_DOMAIN = DOMAINS["test_executor"] + OTHER_DOMAIN
 
 
-def test_an_evaluation_through_the_nodes_records_every_episode(work):
+def test_an_evaluation_through_the_nodes_records_every_episode(work, trained):
     bags, logs = work / "evaluation-bags", work / "evaluation-logs"
-    p = start([str(BIN / "reskill"), "launch", "--model", str(work / "model.json"), "--evaluate",
+    p = start([str(BIN / "reskill"), "launch", "--model", str(trained[0]), "--evaluate",
                "--seeds", "1", "--episodes", "1", "--bag", str(bags), "--logs", str(logs)],
               EVALUATION_DOMAIN, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     out, err = p.communicate(timeout=300)

@@ -138,8 +138,7 @@ def test_world_state_round_trips_through_cdr():
 
 
 def test_rust_writes_the_bytes_rclpy_writes():
-    if shutil.which("cargo") is None:
-        pytest.skip("cargo is not on PATH")
+    assert shutil.which("cargo"), "cargo is not on PATH: the Rust side cannot be built"
     message = world_state()
     stamp = message.header.stamp
     as_json = {

@@ -3,8 +3,9 @@ streams, reskill_precondition_monitor and reskill_failure_classifier with a tiny
 first by the CLI, a model reloaded while they run (and a corrupt one refused), the protocol
 estimator's sigma halving per robot action, and nodes without a model or with bad parameters."""
 
+import hashlib
+import json
 import math
-import shutil
 import subprocess
 
 import pytest
@@ -95,6 +96,10 @@ def nodes(ros_domain, rcl, rosout, model, work):
     for p in procs:
         assert p.proc.poll() is None, f"{p.proc.args[0]} died"
         p.stop()
+
+
+def sha256(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def said(rosout, rcl, node, text, timeout=20.0):
@@ -198,22 +203,53 @@ def test_models_are_reloaded_while_running_and_a_corrupt_one_is_refused(rcl, ros
                                                                         model, work):
     classify = rcl.create_client(ClassifyFailure, "/reskill/classify_failure")
     announce = rcl.create_publisher(ModelInfo, "/reskill/model", LATCHED)
-    copy = work / "model-copy.json"
-    shutil.copy(model, copy)
-    announce.publish(ModelInfo(path=str(copy), profile="tiny", loaded=True))
+    states = Inbox(rcl, SymbolicState, "/reskill/symbolic_state")
+    state = missed_grasp(latest_belief(rcl))
+
+    def judged_by(sha):
+        """The classifier's answer on `state` and a symbolic state, both from the model `sha`."""
+        wait_for(lambda: any(m.model_sha256 == sha for m in states.msgs), 20,
+                 f"a symbolic state from model {sha[:12]}", spin=rcl)
+        a = call(rcl, classify, ClassifyFailure.Request(state=state))
+        assert a.success, a.message
+        return a, next(m for m in states.msgs if m.model_sha256 == sha)
+
+    first = sha256(model)
+    before, _ = judged_by(first)
+    # Another model (the tiny profile at another seed: other preconditions, other failure modes),
+    # announced with its hash: both nodes judge by it from then on.
+    other = work / "model-seed-2.json"
+    done = subprocess.run([str(BIN / "reskill"), "train", "--config",
+                           str(ROOT / "tests" / "data" / "train-tiny.yaml"), "--seed", "2",
+                           "--out", str(other)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    second = sha256(other)
+    assert second != first
+    announce.publish(ModelInfo(path=str(other), sha256=second, profile="tiny", loaded=True))
     for node in ["reskill_precondition_monitor", "reskill_failure_classifier"]:
-        said(rosout, rcl, node, f"model loaded: {copy}")
+        said(rosout, rcl, node, f"model loaded: {other}")
+    after, symbolic = judged_by(second)
+    modes = len(json.loads(other.read_text())["state"]["failure_modes"]["gmm"]["weights"])
+    assert len(after.posterior) == modes
+    assert list(after.posterior) != list(before.posterior), (before.posterior, after.posterior)
+    assert list(symbolic.names) == PRECONDITIONS
+    # Its file with another hash announced: refused naming both hashes, the model kept.
+    announce.publish(ModelInfo(path=str(other), sha256="0" * 64, profile="tiny", loaded=True))
+    for node in ["reskill_precondition_monitor", "reskill_failure_classifier"]:
+        said(rosout, rcl, node, f"its sha256 is {second}, announced {'0' * 64}")
     corrupt = work / "corrupt.json"
     corrupt.write_text('{"format": "reskill-model", "version": 1, "complete": true}')
     announce.publish(ModelInfo(path=str(corrupt), profile="tiny", loaded=True))
     for node in ["reskill_precondition_monitor", "reskill_failure_classifier"]:
-        m = said(rosout, rcl, node, "model refused")
-        assert "corrupt.json" in m.msg and f"keeping {copy}" in m.msg, m.msg
-    # Both still work with the model they had.
-    states = Inbox(rcl, SymbolicState, "/reskill/symbolic_state")
-    assert list(states.after(rcl, 5, "symbolic states")[-1].names) == PRECONDITIONS
-    a = call(rcl, classify, ClassifyFailure.Request(state=missed_grasp(latest_belief(rcl))))
-    assert a.success, a.message
+        wait_for(lambda: any(m.name == node and "corrupt.json" in m.msg and
+                             f"keeping {other}" in m.msg for m in rosout.msgs), 20,
+                 f"{node} refusing corrupt.json", spin=rcl)
+    # Both still judge by the model they had.
+    n = len(states.msgs)
+    wait_for(lambda: len(states.msgs) >= n + 5, 20, "symbolic states", spin=rcl)
+    assert all(m.model_sha256 == second for m in states.msgs[n:])
+    assert list(call(rcl, classify, ClassifyFailure.Request(state=state)).posterior) == \
+        list(after.posterior)
     rcl.destroy_subscription(states.sub)
     rcl.destroy_publisher(announce)
     rcl.destroy_client(classify)

@@ -10,7 +10,6 @@ import subprocess
 import time
 
 import pytest
-import rclpy
 from rclpy.action import ActionClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -20,7 +19,7 @@ from reskill_msgs.action import ExecuteTask, TrainRecoveries
 from reskill_msgs.msg import ModelInfo
 from reskill_msgs.srv import ClassifyFailure, LoadModel
 
-from conftest import BIN, ROOT, child_of, start, wait_for
+from conftest import BIN, ROOT, child_of, peer, start, wait_for
 
 MODEL = ROOT / "bags" / "model.json"
 BAG = ROOT / "bags" / "success.mcap"
@@ -86,12 +85,7 @@ def launch(ros_domain, work):
 
 @pytest.fixture(scope="module")
 def rcl(launch):
-    """Started once the set is up, as in test_executor."""
-    rclpy.init()
-    node = rclpy.create_node("reskill_path_peer")
-    yield node
-    node.destroy_node()
-    rclpy.try_shutdown()
+    yield from peer("reskill_path_peer")
 
 
 @pytest.fixture(scope="module")

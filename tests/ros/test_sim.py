@@ -34,7 +34,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 def sim(ros_domain):
     s = Sim(ros_domain, "--params", str(ROOT / "config" / "sim.yaml"))
     yield s
-    assert s.stop() is not None
+    assert s.stop() == 0, "reskill_sim did not stop cleanly on SIGTERM"
 
 
 class Inbox:
@@ -185,6 +185,47 @@ def test_gripper_actions_give_feedback_and_results(rcl, sim):
         c.destroy()
 
 
+def test_gripper_goals_out_of_range_are_refused_and_a_new_goal_preempts(rcl, sim):
+    move = ActionClient(rcl, Move, "/franka_gripper/move")
+    grasp = ActionClient(rcl, Grasp, "/franka_gripper/grasp")
+    log = Inbox(rcl, Log, "/rosout")
+
+    def grasp_goal(inner=0.005, outer=0.005, speed=0.1):
+        g = Grasp.Goal(width=0.02, speed=speed, force=30.0)
+        g.epsilon.inner, g.epsilon.outer = inner, outer
+        return g
+    bad = [(move, Move.Goal(width=0.03, speed=0.5), "speed (m/s) 0.5"),
+           (move, Move.Goal(width=0.03, speed=0.0), "speed (m/s) 0"),
+           (move, Move.Goal(width=0.03, speed=math.nan), "speed (m/s) NaN"),
+           (grasp, grasp_goal(inner=-0.01), "epsilon.inner (m) -0.01"),
+           (grasp, grasp_goal(outer=math.inf), "epsilon.outer (m) inf"),
+           (grasp, grasp_goal(speed=-1.0), "speed (m/s) -1")]
+    for client, goal, reason in bad:
+        rejected, _ = run_goal(rcl, client, goal)
+        assert rejected is None, reason
+        wait_for(lambda: any(f"gripper goal refused: {reason} out of range" in m.msg
+                             for m in log.msgs),
+                 what=f"the refusal of {reason} on /rosout", spin=rcl)
+    # A slow close, then a new goal while it runs: the first ends aborted, saying why.
+    assert move.wait_for_server(timeout_sec=20)
+    feedback = []
+    sent = move.send_goal_async(Move.Goal(width=0.0, speed=0.005),
+                                feedback_callback=lambda f: feedback.append(f))
+    wait_for(sent.done, 20, "the slow goal's response", spin=rcl)
+    slow = sent.result()
+    assert slow.accepted
+    wait_for(lambda: feedback, 20, "the slow goal's feedback", spin=rcl)
+    result, _ = run_goal(rcl, move, Move.Goal(width=0.08, speed=0.1))
+    assert result.success, result.error
+    ended = slow.get_result_async()
+    wait_for(ended.done, 20, "the slow goal's result", spin=rcl)
+    assert ended.result().status == 6  # ABORTED
+    assert not ended.result().result.success
+    assert "preempted by a new gripper goal" in ended.result().result.error
+    for c in (move, grasp):
+        c.destroy()
+
+
 def latest_pose(rcl, inbox):
     n = len(inbox.msgs)
     wait_for(lambda: len(inbox.msgs) > n, what="current pose", spin=rcl)
@@ -220,17 +261,24 @@ def test_the_tcp_settles_on_a_published_equilibrium_pose(rcl, sim):
     assert call(rcl, setp, SetParameters.Request(parameters=[on])).results[0].successful
     desired = Inbox(rcl, PoseStamped, "/franka_robot_state_broadcaster/last_desired_pose")
     here = latest_pose(rcl, pose)
-    for bad in [(math.nan, 0.0, 0.5), (3.0, 0.0, 0.5), (here.position.x, 0.5, here.position.z)]:
+    doubled = copy.deepcopy(here.orientation)
+    doubled.x, doubled.y, doubled.z, doubled.w = (2 * v for v in (doubled.x, doubled.y,
+                                                                  doubled.z, doubled.w))
+    for bad, orientation in [((math.nan, 0.0, 0.5), here.orientation),
+                             ((3.0, 0.0, 0.5), here.orientation),
+                             ((here.position.x, 0.5, here.position.z), here.orientation),
+                             ((here.position.x, here.position.y, here.position.z), doubled)]:
         m = PoseStamped()
         m.header.frame_id = "panda_link0"
         m.pose.position.x, m.pose.position.y, m.pose.position.z = bad
-        m.pose.orientation = here.orientation
+        m.pose.orientation = orientation
         pub.publish(m)
-    wait_for(lambda: sum("equilibrium pose refused" in m.msg for m in log.msgs) >= 3,
-             what="three refusals on /rosout", spin=rcl)
+    wait_for(lambda: sum("equilibrium pose refused" in m.msg for m in log.msgs) >= 4,
+             what="four refusals on /rosout", spin=rcl)
     refusals = [m for m in log.msgs if "equilibrium pose refused" in m.msg]
     reasons = " ".join(m.msg for m in refusals)
     assert "not finite" in reasons and "workspace" in reasons and "in steps of" in reasons
+    assert "not a unit quaternion (norm 2.0000)" in reasons, reasons
     # Sim time started at 0 with this node; wall time is decades of seconds past that.
     assert all(stamp_s(m.stamp) < 1e6 for m in refusals)
     n = len(desired.msgs)
@@ -345,3 +393,72 @@ def test_bad_parameters_stop_the_node_with_the_reason(ros_domain, override, need
     err = s.proc.stderr.read()
     assert code == 2 and needle in err, err
     assert "panicked" not in err
+
+
+LOCKSTEP_COMMANDER = """
+import json, time, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import PoseStamped
+from rosgraph_msgs.msg import Clock
+rclpy.init()
+n = rclpy.create_node("lockstep_commander")
+qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+got = {}
+n.create_subscription(Clock, "/clock", lambda m: got.__setitem__("clock", m.clock), qos)
+n.create_subscription(PoseStamped, "/franka_robot_state_broadcaster/current_pose",
+                      lambda m: got.__setitem__("pose", m.pose), qos)
+pub = n.create_publisher(PoseStamped,
+                         "/cartesian_impedance_example_controller/equilibrium_pose", qos)
+
+def spin(seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        rclpy.spin_once(n, timeout_sec=0.005)
+
+def now():
+    return got["clock"].sec + 1e-9 * got["clock"].nanosec
+
+while not ("clock" in got and "pose" in got and pub.get_subscription_count() > 0):
+    rclpy.spin_once(n, timeout_sec=0.05)
+
+def command():
+    m = PoseStamped()
+    m.header.frame_id = "panda_link0"
+    m.header.stamp = got["clock"]
+    m.pose = got["pose"]
+    pub.publish(m)
+    return now()
+
+# Lockstep: a command at the sim's time each round; then a pause shorter than the timeout.
+for _ in range(50):
+    stamp = command()
+    spin(0.01)
+last = command()
+spin(0.5)
+paused = now()
+# Silent past the timeout: real time again.
+spin(1.5)
+t0, w0 = now(), time.monotonic()
+spin(2.0)
+print(json.dumps({"last_stamp": last, "after_pause": paused,
+                  "real_rate": (now() - t0) / (time.monotonic() - w0)}), flush=True)
+"""
+
+
+def test_lockstep_holds_at_the_commanders_stamp_and_falls_back_to_real_time(ros_domain):
+    import json
+    domain = ros_domain + OTHER_DOMAIN
+    s = Sim(domain, "--params", str(ROOT / "config" / "sim.yaml"), "--ros-args", "-p",
+            "real_time_factor:=0.0", "-p", "lockstep_timeout:=1.0", "-p",
+            "lockstep_period:=0.02")
+    try:
+        p = python(LOCKSTEP_COMMANDER, domain)
+        out, err = p.communicate(timeout=60)
+        assert p.returncode == 0, err
+        r = json.loads(out)
+        # Half a second of wall time without a command: the sim stays within a period of it.
+        assert 0 <= r["after_pause"] - r["last_stamp"] <= 0.02 + 0.01 + 1e-9, r
+        # A second without one: it runs as the arm would, at real time.
+        assert 0.8 < r["real_rate"] < 1.2, r
+    finally:
+        assert s.stop() == 0

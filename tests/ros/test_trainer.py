@@ -3,6 +3,7 @@ announces the model it wrote; cancel keeps the checkpoint and a resume goal ends
 of an uninterrupted run; bad goals and corrupt model files are refused with the reason."""
 
 import hashlib
+import json
 import subprocess
 
 import pytest
@@ -28,7 +29,7 @@ def trainer(ros_domain):
               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     yield p
     p.terminate()
-    p.wait(timeout=10)
+    assert p.wait(timeout=10) == 0, p.stderr.read()
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +68,10 @@ def test_a_goal_streams_feedback_and_announces_its_model(rcl, trainer, tmp_path)
     res = result_of(rcl, h).result
     assert res.success, res.message
     assert [f.query for f in feedback] == [0, 1] and feedback[-1].budget_used == 2
-    assert all(0.0 <= f.q_after <= 1.0 and f.q_after >= f.q_before for f in feedback)
+    # Each feedback is the round the model file logs: the same recovery, q and VoF.
+    log = json.loads(out.read_text())["state"]["log"]
+    assert [(f.failure_mode, f.target, f.q_before, f.q_after, f.vof) for f in feedback] == \
+        [(r["failure_mode"], r["target"], r["q_before"], r["q"], r["vof"]) for r in log]
     wait_for(lambda: len(progress) >= 2, what="/reskill/training_progress", spin=rcl)
     wait_for(lambda: models and models[-1].path == str(out), what="/reskill/model", spin=rcl)
     m = models[-1]
@@ -118,10 +122,19 @@ def test_bad_goals_end_with_the_reason(rcl, trainer, tmp_path, goal, needle):
 def test_a_corrupt_model_is_refused_and_the_current_one_kept(rcl, trainer, tmp_path):
     load = rcl.create_client(LoadModel, "/reskill/load_model")
     assert load.wait_for_service(timeout_sec=20)
+
+    def call(path):
+        future = load.call_async(LoadModel.Request(path=str(path)))
+        wait_for(future.done, 20, "load_model answer", spin=rcl)
+        return future.result()
+
+    good = tmp_path / "good.json"
+    good.write_bytes((ROOT / "bags" / "model.json").read_bytes())
+    a = call(good)
+    assert a.success and a.model.loaded and a.model.path == str(good), a.message
     bad = tmp_path / "corrupt.json"
     bad.write_text('{"format": "reskill-model", "version": 1, "state": {')
-    future = load.call_async(LoadModel.Request(path=str(bad)))
-    wait_for(future.done, 20, "load_model answer", spin=rcl)
-    a = future.result()
+    a = call(bad)
     assert not a.success and "corrupt.json" in a.message, a.message
-    assert a.model.path != str(bad)
+    assert a.model.loaded and a.model.path == str(good), a.model
+    assert a.model.sha256 == hashlib.sha256(good.read_bytes()).hexdigest()
