@@ -26,8 +26,8 @@ clustering:             # failure modes: GMM over standardised features, number 
 recovery:
   neighbours: 3         # kNN k (paper and authors: 3)
   validation_rollouts: 20
-  residuals: false      # the paper's kNN over the parameters (residuals: not yet measured at
-                        # these sizes; the quick profile uses them, README)
+  residuals: true       # kNN over each solution's residual from its state's template (false:
+                        # the paper's kNN over the parameters themselves; README, Learning)
 
 reps:                   # episodic REPS per query (authors: 0.5 / 40 / 10, stop at 0.9)
   epsilon: 0.5
