@@ -188,7 +188,9 @@ def test_gripper_actions_give_feedback_and_results(rcl, sim):
 def test_gripper_goals_out_of_range_are_refused_and_a_new_goal_preempts(rcl, sim):
     move = ActionClient(rcl, Move, "/franka_gripper/move")
     grasp = ActionClient(rcl, Grasp, "/franka_gripper/grasp")
-    log = Inbox(rcl, Log, "/rosout")
+    # Transient local: the refusals logged before this subscription matched come too.
+    log = Inbox(rcl, Log, "/rosout", QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                                               durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
     def grasp_goal(inner=0.005, outer=0.005, speed=0.1):
         g = Grasp.Goal(width=0.02, speed=speed, force=30.0)
@@ -206,8 +208,9 @@ def test_gripper_goals_out_of_range_are_refused_and_a_new_goal_preempts(rcl, sim
         wait_for(lambda: any(f"gripper goal refused: {reason} out of range" in m.msg
                              for m in log.msgs),
                  what=f"the refusal of {reason} on /rosout", spin=rcl)
-    # A slow close, then a new goal while it runs: the first ends aborted, saying why.
-    assert move.wait_for_server(timeout_sec=20)
+    # From open, a slow close, then a new goal while it runs: the first ends aborted, saying why.
+    opened, _ = run_goal(rcl, move, Move.Goal(width=0.08, speed=0.1))
+    assert opened.success, opened.error
     feedback = []
     sent = move.send_goal_async(Move.Goal(width=0.0, speed=0.005),
                                 feedback_callback=lambda f: feedback.append(f))
