@@ -52,7 +52,7 @@ pub trait RosService {
 /// An action, `PACKAGE/action/NAME`, and its three message types.
 pub trait RosAction {
     type Goal: Message + Clone + 'static;
-    type Result: Message + Clone + 'static;
+    type Result: Message + Clone + Default + 'static;
     type Feedback: Message + Clone + 'static;
     const PACKAGE: &'static str;
     const NAME: &'static str;

@@ -10,9 +10,10 @@
 
 use crate::ros;
 use crate::ros::pose::unit;
+use crate::ros::stamps::Admission;
 use nalgebra::{Isometry3, Quaternion, Translation3, Vector3};
 use reskill::robot::hardware::{Robot, RobotError};
-use reskill::robot::kinematics::Joints;
+use reskill::robot::kinematics::{self, Joints};
 use reskill_msgs::franka_msgs::{
     Grasp, GraspEpsilon, GraspGoal, Homing, HomingGoal, Move, MoveGoal,
 };
@@ -24,6 +25,7 @@ use ros2_client::action::{ActionClient, ActionClientQosPolicies, GoalId};
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::service::RmwRequestId;
 use ros2_client::{Node, Publisher, ServiceMapping, Subscription};
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 /// Where the arm's names are (franka_ros2's defaults).
@@ -157,6 +159,14 @@ impl Rate {
     }
 }
 
+/// How far a current pose may lie from the TCP that the joint states of its instant put it at
+/// (m): franka_ros2 computes both from the same joints, so a pose farther off is not the arm's.
+const POSE_AGREEMENT: f64 = 0.01;
+/// The longest time (ns) one equilibrium pose may take to reach from the last one or the TCP.
+const MAX_COMMAND_DT_NS: i64 = 100_000_000;
+/// How many joint states are kept to check the current poses against.
+const JOINTS_KEPT: usize = 256;
+
 /// The least rates (Hz of robot time) the pre-flight accepts of the state streams: the arm's
 /// (joint states, current pose) and the gripper's.
 #[derive(Clone, Copy, Debug)]
@@ -235,6 +245,12 @@ pub struct FrankaRobot {
     commands: bool,
     /// The state streams' rates (joint states, current pose, gripper), from [`FrankaRobot::count_rates`].
     rates: [Rate; 3],
+    /// Which of their samples were taken, in the same order.
+    admission: [Admission; 3],
+    /// The joint states taken lately, with their stamps (ns), oldest first.
+    recent_joints: VecDeque<(i64, Joints)>,
+    /// Current poses refused for disagreeing with the joint states.
+    disagreeing: u64,
     /// Wakes the waits when state arrives.
     poll: Poll,
     events: Events,
@@ -350,6 +366,9 @@ impl FrankaRobot {
             error: None,
             commands,
             rates: [Rate::default(); 3],
+            admission: [Admission::default(); 3],
+            recent_joints: VecDeque::with_capacity(JOINTS_KEPT),
+            disagreeing: 0,
             poll,
             events: Events::with_capacity(8),
         })
@@ -377,9 +396,16 @@ impl FrankaRobot {
                 }
             }
             if found == 7 {
-                self.joints = q;
-                self.joints_ns = m.header.stamp.to_nanos();
-                self.rates[0].tick(self.joints_ns);
+                let ns = m.header.stamp.to_nanos();
+                if self.admission[0].admit(ns, q.iter().all(|v| v.is_finite())) {
+                    self.joints = q;
+                    self.joints_ns = ns;
+                    self.rates[0].tick(ns);
+                    if self.recent_joints.len() == JOINTS_KEPT {
+                        self.recent_joints.pop_front();
+                    }
+                    self.recent_joints.push_back((ns, q));
+                }
             } else {
                 self.joint_names_seen = m.name;
             }
@@ -391,21 +417,38 @@ impl FrankaRobot {
             }
             let p = &m.pose.position;
             let o = &m.pose.orientation;
+            let ns = m.header.stamp.to_nanos();
+            let values = [p.x, p.y, p.z, o.x, o.y, o.z, o.w];
+            let norm = (o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w).sqrt();
+            let finite = values.iter().all(|v| v.is_finite()) && (norm - 1.0).abs() < 1e-3;
+            let at = Vector3::new(p.x, p.y, p.z);
+            if finite && !self.agrees_with_joints(ns, &at) {
+                self.disagreeing += 1;
+                continue;
+            }
+            if !self.admission[1].admit(ns, finite) {
+                continue;
+            }
             let tcp = Isometry3::from_parts(
-                Translation3::new(p.x, p.y, p.z),
+                Translation3::from(at),
                 unit(Quaternion::new(o.w, o.x, o.y, o.z)),
             );
             if self.tcp_ns >= 0 {
                 self.path_length += (tcp.translation.vector - self.tcp.translation.vector).norm();
             }
             self.tcp = tcp;
-            self.tcp_ns = m.header.stamp.to_nanos();
-            self.rates[1].tick(self.tcp_ns);
+            self.tcp_ns = ns;
+            self.rates[1].tick(ns);
         }
         while let Ok(Some((m, _))) = self.gripper_states.take() {
-            self.width = m.position.iter().take(2).sum();
-            self.width_ns = m.header.stamp.to_nanos();
-            self.rates[2].tick(self.width_ns);
+            let width: f64 = m.position.iter().take(2).sum();
+            let ns = m.header.stamp.to_nanos();
+            let finite = m.position.len() >= 2 && width.is_finite();
+            if self.admission[2].admit(ns, finite) {
+                self.width = width;
+                self.width_ns = ns;
+                self.rates[2].tick(ns);
+            }
         }
         if let Some(req) = self.grasp_result
             && let Ok(Some((_, r))) = self.grasp.receive_result(req)
@@ -415,6 +458,18 @@ impl FrankaRobot {
                 self.grasp_missed = Some(r.error);
             }
         }
+    }
+
+    /// Whether a current pose stamped `ns` at `at` lies where the joint states of its instant
+    /// (the nearest kept) put the TCP; true while there are none to tell.
+    fn agrees_with_joints(&self, ns: i64, at: &Vector3<f64>) -> bool {
+        let nearest = self
+            .recent_joints
+            .iter()
+            .min_by_key(|(t, _)| (t - ns).unsigned_abs());
+        nearest.is_none_or(|(_, q)| {
+            (kinematics::tcp_pose(q).translation.vector - at).norm() <= POSE_AGREEMENT
+        })
     }
 
     /// Waits until every state stream has reached `t_ns`.
@@ -427,12 +482,13 @@ impl FrankaRobot {
             }
             if start.elapsed() > self.timeout {
                 return Err(RobotError::Link(format!(
-                    "no robot state up to t = {:.3} s for {:?} (latest joint state {:.3} s, pose {:.3} s, gripper {:.3} s)",
+                    "no robot state up to t = {:.3} s for {:?} (latest joint state {:.3} s, pose {:.3} s, gripper {:.3} s){}",
                     t_ns as f64 * 1e-9,
                     self.timeout,
                     self.joints_ns as f64 * 1e-9,
                     self.tcp_ns as f64 * 1e-9,
-                    self.width_ns as f64 * 1e-9
+                    self.width_ns as f64 * 1e-9,
+                    self.refusals()
                 )));
             }
             // A wake-up can be missed between a drain and the wait: never sleep long on one.
@@ -440,6 +496,23 @@ impl FrankaRobot {
                 .poll
                 .poll(&mut self.events, Some(Duration::from_millis(2)));
         }
+    }
+
+    /// The state samples refused so far, for an error about the streams (empty when none).
+    fn refusals(&self) -> String {
+        if self.disagreeing == 0 && self.admission.iter().all(|a| a.refused() == 0) {
+            return String::new();
+        }
+        let [j, p, g] = self.admission.map(|a| {
+            format!(
+                "{} stale, {} future-stamped, {} malformed",
+                a.stale, a.future, a.malformed
+            )
+        });
+        format!(
+            "; samples refused: joint states {j}; pose {p}, {} away from the joint states' TCP; gripper {g}",
+            self.disagreeing
+        )
     }
 
     fn publish_target(&mut self) {
@@ -587,9 +660,12 @@ impl FrankaRobot {
         .collect()
     }
 
-    /// Why `target` may not be sent, if it may not (see [`Limits::refusal`]).
+    /// Why `target` may not be sent, if it may not (see [`Limits::refusal`]). The time it may
+    /// take to get there is at least one control period and at most `MAX_COMMAND_DT`, so that
+    /// robot time that jumped (a state stream's clock) cannot make a long step look slow.
     fn refusal(&self, target: &Isometry3<f64>) -> Option<String> {
-        let dt = (self.now_ns() - self.target_ns).max(self.period_ns) as f64 * 1e-9;
+        let dt =
+            (self.now_ns() - self.target_ns).clamp(self.period_ns, MAX_COMMAND_DT_NS) as f64 * 1e-9;
         self.limits.refusal(target, &self.target, &self.tcp, dt)
     }
 

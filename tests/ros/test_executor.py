@@ -27,6 +27,8 @@ from reskill_msgs.action import ExecuteTask, TrainRecoveries
 from rcl_interfaces.msg import Log
 from reskill_msgs.msg import Belief, ModelInfo, SkillEvent, WorldState
 from reskill_msgs.srv import LoadModel
+from rcl_interfaces.srv import GetParameters, ListParameters
+from rclpy.serialization import serialize_message
 
 from conftest import (BIN, DOMAINS, OTHER_DOMAIN, ROOT, child_of, peer, python, result_of, send,
                       start, wait_for)
@@ -95,6 +97,28 @@ def test_the_whole_graph_is_visible_with_its_types(rcl, launch):
         types = dict(rcl.get_topic_names_and_types())
         return all(want[t] in types.get(t, []) for t in want)
     wait_for(all_there, what="every topic with its type", spin=rcl)
+
+
+def test_all_the_executors_parameters_come_in_one_reply(rcl, launch):
+    """`ros2 param dump`'s request: one reply of every parameter, which goes in fragments."""
+    lister = rcl.create_client(ListParameters, "/reskill_skill_executor/list_parameters")
+    getter = rcl.create_client(GetParameters, "/reskill_skill_executor/get_parameters")
+    for c in (lister, getter):
+        assert c.wait_for_service(timeout_sec=20), c.srv_name
+    names = result(rcl, lister.call_async(ListParameters.Request())).result.names
+    reply = result(rcl, getter.call_async(GetParameters.Request(names=names)))
+    assert len(serialize_message(reply)) > 1500 and len(reply.values) == len(names) > 30
+    values = dict(zip(names, reply.values))
+    assert values["arm_id"].string_value == "panda"
+    assert values["workspace_max"].double_array_value.tolist() != []
+    # The same client is answered afterwards (a lost fragmented reply once blocked the rest).
+    again = result(rcl, getter.call_async(GetParameters.Request(names=["arm_id"])))
+    assert again.values[0].string_value == "panda"
+
+
+def result(rcl, future, timeout=20):
+    wait_for(future.done, timeout, "a reply", spin=rcl)
+    return future.result()
 
 
 def test_without_a_model_open_loop_runs_and_the_rest_is_refused(rcl, executor):

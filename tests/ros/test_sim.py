@@ -5,6 +5,7 @@ import copy
 import math
 import subprocess
 import tempfile
+import time
 
 import pytest
 import rclpy
@@ -370,13 +371,25 @@ def test_a_client_vanishing_mid_goal_is_survived(rcl, sim, ros_domain):
     assert move.wait_for_server(timeout_sec=20)
     result, _ = run_goal(rcl, move, Move.Goal(width=0.08, speed=0.1))
     assert result.success
+    arrivals = []
+    joints = rcl.create_subscription(JointState, "/franka/joint_states",
+                                     lambda m: arrivals.append(time.monotonic()), RELIABLE)
+    wait_for(lambda: len(arrivals) > 20, what="joint states", spin=rcl)
     client = python(VANISHING_CLIENT, ros_domain)
     assert client.stdout.readline().strip() == "accepted"
     client.kill()
     client.wait()
-    # The sim goes on: its goal ran on, the stream flows, and the next client is served.
-    joints = Inbox(rcl, JointState, "/franka/joint_states")
-    wait_for(lambda: len(joints.msgs) > 20, what="joint states after the kill", spin=rcl)
+    # The killed process stays matched until its participant's lease runs out (20 s), its
+    # reliable readers silent: the streams must flow on meanwhile.
+    killed = time.monotonic()
+    while time.monotonic() < killed + 6:
+        rclpy.spin_once(rcl, timeout_sec=0.01)
+    after = [t for t in arrivals if t > killed]
+    assert after and after[-1] > killed + 5.5, "the joint states stopped after the kill"
+    gap = max(b - a for a, b in zip([killed] + after, after))
+    assert gap < 1.5, f"the joint states stopped for {gap:.2f} s after the kill"
+    rcl.destroy_subscription(joints)
+    # The gripper's goal ran on, and the next client is served.
     result, feedback = run_goal(rcl, move, Move.Goal(width=0.05, speed=0.1))
     assert result.success and abs(feedback[-1].current_width - 0.05) < 0.003
     assert sim.proc.poll() is None

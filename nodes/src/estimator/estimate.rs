@@ -464,6 +464,8 @@ pub fn in_publish_order(inputs: &mut [(i64, Input)]) {
 /// Inputs held for the clock at most: past it, the oldest is applied (a joint state stream
 /// that stopped does not hold the rest for ever).
 const HELD: usize = 10_000;
+/// How far ahead of the joint states' latest stamp another input may be stamped (ns).
+const AHEAD_OF_CLOCK_NS: i64 = 1_000_000_000;
 
 /// The estimator without DDS: its inputs as messages, a belief per joint state (at most one
 /// per `rate` period). Inputs are applied in the order of their stamps, the joint states
@@ -543,12 +545,23 @@ impl Estimator {
             return Ok(made);
         };
         let stamp = input.stamp_ns();
+        let is_clock = matches!(checked, Checked::Joints(_));
+        if !is_clock && self.clock_ns.is_some_and(|c| stamp - c > AHEAD_OF_CLOCK_NS) {
+            // It would be held, and counted in every observation window, until the clock got
+            // there: a stamp from another clock, not from this robot's.
+            return Err((
+                input.what(),
+                format!(
+                    "stamped {:.3} s ahead of the joint states",
+                    (stamp - self.clock_ns.unwrap_or(stamp)) as f64 * 1e-9
+                ),
+            ));
+        }
         if let Input::Pose(m) = input
             && !m.header.frame_id.is_empty()
         {
             self.frame_id.clone_from(&m.header.frame_id);
         }
-        let is_clock = matches!(checked, Checked::Joints(_));
         if is_clock && self.clock_ns.is_some_and(|c| stamp < c) {
             // The clock went back (a new sim): what is held belongs to the time before.
             made.extend(self.finish());

@@ -21,8 +21,12 @@ pub enum Arrival<G> {
     Rejected,
 }
 
+/// How many ended goals keep their results for late result requests: a request for an older
+/// one is answered at once with STATUS_UNKNOWN, as rclcpp answers a goal it no longer knows.
+const ENDED_KEPT: usize = 64;
+
 /// An action server driven by polling, one goal executing at a time, with the goals it has
-/// ended (the last few, for late result requests).
+/// ended (the last [`ENDED_KEPT`], for late result requests).
 pub struct Goals<A: RosAction> {
     pub server: ActionServer<A::Goal, A::Result, A::Feedback>,
     /// Result requests waiting for their goal to end.
@@ -31,11 +35,14 @@ pub struct Goals<A: RosAction> {
     ended: Vec<(GoalInfo, GoalStatusEnum, A::Result)>,
 }
 
+/// The services' history is deep enough for a storm of goals: a reliable reply writer drops a
+/// reply when its history is full of replies not yet acknowledged (seen: eight goals sent at
+/// once, five never answered).
 fn action_qos() -> ActionServerQosPolicies {
     ActionServerQosPolicies {
-        goal_service: ros::reliable(10),
-        result_service: ros::reliable(10),
-        cancel_service: ros::reliable(10),
+        goal_service: ros::reliable(100),
+        result_service: ros::reliable(100),
+        cancel_service: ros::reliable(100),
         feedback_publisher: ros::reliable(10),
         status_publisher: ros::latched(),
     }
@@ -87,7 +94,7 @@ impl<A: RosAction> Goals<A> {
     /// Ends goal `info` with `status` and `result`, answering whoever asked for it.
     pub fn end(&mut self, info: GoalInfo, status: GoalStatusEnum, result: A::Result) {
         self.ended.push((info, status, result));
-        if self.ended.len() > 16 {
+        if self.ended.len() > ENDED_KEPT {
             self.ended.remove(0);
         }
         self.answer_waiting();
@@ -134,7 +141,22 @@ impl<A: RosAction> Goals<A> {
             );
         }
         while let Ok(Some((req, r))) = self.server.receive_result_request() {
-            self.waiting.push((req, r.goal_id));
+            let known = active.is_some_and(|info| info.goal_id == r.goal_id)
+                || self
+                    .ended
+                    .iter()
+                    .any(|(info, ..)| info.goal_id == r.goal_id);
+            if known {
+                self.waiting.push((req, r.goal_id));
+            } else {
+                let _ = self.server.send_result(
+                    req,
+                    GetResultResponse {
+                        status: GoalStatusEnum::Unknown,
+                        result: A::Result::default(),
+                    },
+                );
+            }
         }
         self.answer_waiting();
         cancel

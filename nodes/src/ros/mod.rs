@@ -8,6 +8,7 @@ pub mod params;
 pub mod pose;
 pub mod process;
 pub mod shell;
+pub mod stamps;
 
 use crate::ros::params::Values;
 use reskill_msgs::builtin_interfaces::Time;

@@ -1,0 +1,527 @@
+"""A seeded fuzzer over DDS for the node set that `reskill launch` starts: random and malformed
+messages, service requests, parameters, goals and cancels on every input of every node (NaN,
+infinities, huge and negative numbers, empty and very long strings, unknown names, wrong frames,
+out-of-order, duplicate and future stamps, goal storms, cancels of unknown goals).
+
+`storm` sends them, bounded in count and time, and returns what came of them; `Storm.problems`
+lists every broken promise: an input left unanswered, a refusal without a reason, an equilibrium
+pose of the executor outside its workspace box or faster than its speed limit, the arm leaving
+the Panda's reach. `tests/ros/test_fuzz.py` runs it at a small size and then checks that every
+node still runs and a normal goal succeeds; `benches/fuzz.py` runs it at a large one."""
+
+import math
+import random
+import struct
+import time
+import uuid
+from collections import Counter
+
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from action_msgs.srv import CancelGoal
+from builtin_interfaces.msg import Time
+from franka_msgs.action import Grasp, Homing, Move
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from rcl_interfaces.msg import Log, Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+from reskill_msgs.action import ExecuteTask, TrainRecoveries
+from reskill_msgs.msg import Belief, FailureMode, ModelInfo, SkillEvent, SymbolicState, WorldState
+from reskill_msgs.srv import ClassifyFailure, LoadModel, ResetEpisode
+from sensor_msgs.msg import JointState
+
+RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+NODES = ["reskill_sim", "reskill_state_estimator", "reskill_precondition_monitor",
+         "reskill_failure_classifier", "reskill_skill_executor", "reskill_recovery_trainer"]
+EQUILIBRIUM = "/cartesian_impedance_example_controller/equilibrium_pose"
+CURRENT_POSE = "/franka_robot_state_broadcaster/current_pose"
+JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
+STRATEGIES = ["learned", "learned+heuristics", "retry", "recover-to-prev", "recover-to-start",
+              "learned-to-prev", "learned-to-start", "no-recovery", "open-loop"]
+# The Panda's reach from its shoulder (nodes/src/sim/mod.rs), which the TCP never leaves.
+SHOULDER_Z, REACH = 0.333, 0.9
+NASTY = [math.nan, math.inf, -math.inf, 1e308, -1e308, -1.0, 0.0, 5e-324, 1e9, -1e9]
+TEXTS = ["", " ", "x" * 70000, "ünïcødé ✓", "../../../etc/passwd", "/nonexistent/model.json",
+         "learned", "lever2", "panda_link0", "\t\n", "relative/name", "/reskill/model"]
+
+
+class Storm:
+    """What one storm sent and what came of it."""
+
+    def __init__(self):
+        self.sent = Counter()       # inputs per kind
+        self.refused = Counter()    # refusals (with their reason) per kind
+        self.accepted = Counter()   # goals and parameters taken
+        self.problems = []          # broken promises, each a sentence
+        self.commands = 0           # the executor's equilibrium poses seen
+        self.largest_step = 0.0     # m between two of them
+        self.elapsed = 0.0
+
+    def problem(self, what):
+        if len(self.problems) < 50:
+            self.problems.append(what)
+
+    def summary(self):
+        return {"inputs": sum(self.sent.values()), "by kind": dict(sorted(self.sent.items())),
+                "refused": dict(sorted(self.refused.items())),
+                "accepted": dict(sorted(self.accepted.items())),
+                "executor commands": self.commands,
+                "largest executor step (m)": round(self.largest_step, 4),
+                "seconds": round(self.elapsed, 1), "problems": self.problems}
+
+
+def number(rng, sane=(-2.0, 2.0)):
+    return rng.choice(NASTY) if rng.random() < 0.6 else rng.uniform(*sane)
+
+
+def text(rng):
+    return rng.choice(TEXTS) if rng.random() < 0.8 else "".join(
+        rng.choice("abc/_-.:0 ") for _ in range(rng.randrange(1, 40)))
+
+
+def brief(msg):
+    """A message's fields, long strings cut, for a problem's sentence."""
+    return {k: (v[:40] + f"...({len(v)})" if isinstance(v, str) and len(v) > 40 else v)
+            for k, v in ((k, getattr(msg, k)) for k in msg.get_fields_and_field_types())
+            if isinstance(v, (str, int, float, bool))}
+
+
+def stamp(rng, now_s):
+    """A stamp near the robot's time, or a stale, future, duplicate or malformed one."""
+    s = rng.choice([now_s, now_s - 10.0, now_s + 1e5, 0.0, now_s - 1e-3, 2.0 ** 31 - 1])
+    sec = max(-2 ** 31, min(2 ** 31 - 1, int(math.floor(s))))
+    nanosec = rng.choice([int((s - math.floor(s)) * 1e9) % 1000000000, 0, 999999999, 2 ** 32 - 1])
+    return Time(sec=sec, nanosec=nanosec)
+
+
+class Fuzzer:
+    """An rclpy node's publishers, clients and watches on the node set's inputs."""
+
+    def __init__(self, node, seed):
+        self.node = node
+        self.rng = random.Random(seed)
+        self.storm = Storm()
+        self.now_s = 0.0          # the robot's time, from the state streams
+        self.tcp = [0.4, 0.0, 0.4]
+        self.joints = [0.0] * 7
+        self.own_stamps = set()   # (sec, nanosec) of every stamp this fuzzer sent
+        self.own_poses = set()    # `pose_key` of its equilibrium poses
+        self.executor_poses = []  # (stamp s, [x, y, z], the TCP then) of everyone else's
+        self.rosout = []
+        self.pending = []         # (kind, future, check)
+        self.goals = []           # (kind, goal response future, the goal in brief)
+        self.results = []         # (kind, goal handle, result future) of the accepted goals
+        self.saved = {}           # node -> [Parameter] as they were before the storm
+        n = node
+        self.pub = {
+            EQUILIBRIUM: n.create_publisher(PoseStamped, EQUILIBRIUM, RELIABLE),
+            "/franka/joint_states": n.create_publisher(JointState, "/franka/joint_states",
+                                                       RELIABLE),
+            "/franka_gripper/joint_states": n.create_publisher(
+                JointState, "/franka_gripper/joint_states", RELIABLE),
+            CURRENT_POSE: n.create_publisher(PoseStamped, CURRENT_POSE, RELIABLE),
+            "/reskill/perception/handle_pose": n.create_publisher(
+                PoseWithCovarianceStamped, "/reskill/perception/handle_pose", RELIABLE),
+            "/reskill/skill_events": n.create_publisher(SkillEvent, "/reskill/skill_events",
+                                                        RELIABLE),
+            "/reskill/belief": n.create_publisher(Belief, "/reskill/belief", RELIABLE),
+            "/reskill/symbolic_state": n.create_publisher(SymbolicState,
+                                                          "/reskill/symbolic_state", RELIABLE),
+            "/reskill/failure_mode": n.create_publisher(FailureMode, "/reskill/failure_mode",
+                                                        RELIABLE),
+            "/reskill/sim/world_state": n.create_publisher(WorldState, "/reskill/sim/world_state",
+                                                           RELIABLE),
+        }
+        # Announcements on /reskill/model are latched: the fuzzer's last one would outlive it.
+        self.model_pub = n.create_publisher(ModelInfo, "/reskill/model", LATCHED)
+        self.reset = n.create_client(ResetEpisode, "/reskill/sim/reset")
+        self.classify = n.create_client(ClassifyFailure, "/reskill/classify_failure")
+        self.load = n.create_client(LoadModel, "/reskill/load_model")
+        self.params = {x: n.create_client(SetParameters, f"/{x}/set_parameters") for x in NODES}
+        self.actions = {
+            "execute_task": ActionClient(n, ExecuteTask, "/reskill/execute_task"),
+            "train_recoveries": ActionClient(n, TrainRecoveries, "/reskill/train_recoveries"),
+            "gripper move": ActionClient(n, Move, "/franka_gripper/move"),
+            "gripper grasp": ActionClient(n, Grasp, "/franka_gripper/grasp"),
+            "gripper homing": ActionClient(n, Homing, "/franka_gripper/homing"),
+        }
+        self.cancels = {k: n.create_client(CancelGoal, f"{a._action_name}/_action/cancel_goal")
+                        for k, a in self.actions.items()}
+        n.create_subscription(JointState, "/franka/joint_states", self.on_joints, RELIABLE)
+        n.create_subscription(PoseStamped, CURRENT_POSE, self.on_tcp, RELIABLE)
+        n.create_subscription(PoseStamped, EQUILIBRIUM, self.on_equilibrium, RELIABLE)
+        n.create_subscription(Log, "/rosout", self.rosout.append,
+                              QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+
+    # --- watches ------------------------------------------------------------------------------
+
+    def on_joints(self, m):
+        if list(m.name[:7]) == JOINTS and len(m.position) >= 7 and (m.header.stamp.sec,
+                                                                     m.header.stamp.nanosec) \
+                not in self.own_stamps:
+            self.joints = list(m.position[:7])
+            self.now_s = max(self.now_s, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)
+
+    def on_tcp(self, m):
+        p = m.pose.position
+        key = (m.header.stamp.sec, m.header.stamp.nanosec)
+        if key in self.own_stamps:
+            return
+        self.tcp = [p.x, p.y, p.z]
+        if math.dist([p.x, p.y, p.z], [0.0, 0.0, SHOULDER_Z]) > REACH or p.z < 0.0:
+            self.storm.problem(f"the TCP left the Panda's reach: [{p.x:.3f}, {p.y:.3f}, {p.z:.3f}]")
+
+    def on_equilibrium(self, m):
+        p = m.pose.position
+        if self.pose_key(m) in self.own_poses:
+            return
+        self.executor_poses.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
+                                    [p.x, p.y, p.z], list(self.tcp)))
+
+    @staticmethod
+    def pose_key(m):
+        """What tells an equilibrium pose apart, as bytes (NaN is not equal to itself)."""
+        p = m.pose.position
+        return (m.header.stamp.sec, m.header.stamp.nanosec, struct.pack("3d", p.x, p.y, p.z))
+
+    # --- inputs -------------------------------------------------------------------------------
+
+    def header(self, frame=None):
+        h = PoseStamped().header
+        h.stamp = stamp(self.rng, self.now_s)
+        self.own_stamps.add((h.stamp.sec, h.stamp.nanosec))
+        h.frame_id = frame if frame is not None else self.rng.choice(
+            ["panda_link0", "panda_link0", "", "world", "panda_hand", text(self.rng)])
+        return h
+
+    def pose(self, msg):
+        """Fills `msg.pose` (a Pose) with a malformed or a harmless one (the TCP held)."""
+        p, o, r = msg.pose.position, msg.pose.orientation, self.rng
+        kind = r.randrange(6)
+        p.x, p.y, p.z = self.tcp
+        o.x, o.y, o.z, o.w = 1.0, 0.0, 0.0, 0.0
+        if kind == 0:
+            p.x, p.y, p.z = (number(r) for _ in range(3))
+        elif kind == 1:
+            o.x, o.y, o.z, o.w = (number(r, (-1, 1)) for _ in range(4))
+        elif kind == 2:
+            o.x, o.y, o.z, o.w = 2.0, 0.0, 0.0, 0.0  # a doubled quaternion
+        elif kind == 3:
+            p.x, p.y, p.z = r.uniform(-2, 2), r.uniform(-2, 2), r.uniform(-1, 2)  # afar
+        elif kind == 4:
+            p.z += r.choice([0.3, -0.3, 1.0])  # a jump
+        # kind 5: the TCP held, with whatever stamp and frame the header got.
+
+    def send_topic(self):
+        r = self.rng
+        topic = r.choice(list(self.pub))
+        pub = self.pub[topic]
+        if topic in (EQUILIBRIUM, CURRENT_POSE):
+            m = PoseStamped(header=self.header())
+            self.pose(m)
+            if topic == EQUILIBRIUM:
+                self.own_poses.add(self.pose_key(m))
+        elif topic.endswith("joint_states"):
+            m = JointState(header=self.header(""))
+            arm = topic == "/franka/joint_states"
+            names = (JOINTS if arm else ["panda_finger_joint1", "panda_finger_joint2"])[:]
+            if r.random() < 0.3:
+                names = r.choice([names[::-1], names[:3], names + names, [text(r)] * 3, []])
+            m.name = names
+            base = self.joints if arm else [0.02, 0.02]
+            k = r.choice([len(names), len(names), 0, 1, 20])
+            m.position = [base[i % len(base)] if r.random() < 0.5 else number(r)
+                          for i in range(k)]
+            m.velocity = [number(r) for _ in range(r.choice([0, k, 3]))]
+        elif topic == "/reskill/perception/handle_pose":
+            m = PoseWithCovarianceStamped(header=self.header())
+            self.pose(m.pose)
+            m.pose.covariance = [number(r, (0, 1e-3)) for _ in range(36)]
+        elif topic == "/reskill/skill_events":
+            m = SkillEvent(header=self.header(""), kind=r.choice(["task", "nominal", "recovery",
+                                                                  text(r)]),
+                           skill=r.choice(["ReachAndGraspHandle", "RotateHandle", "PullHandle",
+                                           text(r)]),
+                           start=r.random() < 0.5, failure_mode=r.choice([-1, 0, 99, -2 ** 31]),
+                           target=r.choice([-1, 0, 3, 2 ** 31 - 1]), outcome=text(r))
+        elif topic == "/reskill/belief":
+            m = Belief(header=self.header(""))
+            m.names = [r.choice(["q1", "tcp_x", "hinge_angle", text(r)]) for _ in range(18)]
+            m.state = [number(r) for _ in range(18)]
+            m.variance = [number(r, (0, 1e-3)) for _ in range(18)]
+            m.handle_covariance = [number(r, (0, 1e-3)) for _ in range(9)]
+            m.observations = r.choice([0, 1, 2 ** 32 - 1])
+            m.actions = r.choice([0, 3, 2 ** 32 - 1])
+        elif topic == "/reskill/symbolic_state":
+            n = r.choice([0, 1, 4, 50])
+            m = SymbolicState(header=self.header(""),
+                              names=[text(r) for _ in range(r.choice([n, 4]))],
+                              probability=[number(r, (0, 1)) for _ in range(r.choice([n, 3]))],
+                              holds=[r.random() < 0.5 for _ in range(r.choice([n, 2]))],
+                              applicable_skill=r.choice([-1, 0, 2, 3, 99, -2 ** 31]),
+                              goal=r.random() < 0.5, failure=r.random() < 0.5,
+                              state=[number(r) for _ in range(18)],
+                              model_sha256=r.choice(["", "0" * 64, text(r)]))
+        elif topic == "/reskill/failure_mode":
+            m = FailureMode(header=self.header(""), mode=r.choice([-1, 0, 5, 1000, -2 ** 31]),
+                            posterior=[number(r, (0, 1)) for _ in range(r.choice([0, 3, 8, 100]))],
+                            state=[number(r) for _ in range(18)],
+                            model_sha256=r.choice(["", "0" * 64, text(r)]))
+        else:  # the sim's world state: the judge's, but a node must not trip on it either
+            m = WorldState(header=self.header(""), names=[text(r) for _ in range(18)],
+                           state=[number(r) for _ in range(18)], seed=r.choice([0, 2 ** 64 - 1]),
+                           episode=r.choice([0, 7]), handle=text(r), door_open=r.random() < 0.5)
+        pub.publish(m)
+        self.storm.sent[f"message {topic}"] += 1
+
+    def send_model(self):
+        r = self.rng
+        m = ModelInfo(path=r.choice(["/nonexistent/model.json", "", "relative.json", text(r),
+                                     "/dev/null", "/proc/self/status"]),
+                      sha256=r.choice(["", "0" * 64, text(r)]), profile=text(r),
+                      vof=number(r), failure_modes=r.choice([0, 7, 2 ** 32 - 1]),
+                      loaded=r.random() < 0.7)
+        self.model_pub.publish(m)
+        self.storm.sent["message /reskill/model"] += 1
+
+    def call(self, kind, client, request, check):
+        self.pending.append((kind, client.call_async(request), check))
+        self.storm.sent[kind] += 1
+
+    def send_request(self):
+        r = self.rng
+        which = r.randrange(4)
+        if which == 0:  # every reset sent is malformed: a valid one would move the arm at once
+            req = ResetEpisode.Request(seed=r.choice([0, 2 ** 64 - 1]), episode=r.randrange(99))
+            bad = r.randrange(3)
+            req.handle = text(r) if bad == 0 else r.choice(["", "lever"])
+            req.sigma = r.choice([math.nan, math.inf, 0.6, 1e308]) if bad else number(r)
+            if bad == 0 and req.handle in ("", "lever", "lever2"):
+                req.handle = "doorknob"
+            self.call("service /reskill/sim/reset", self.reset, req,
+                      lambda a: None if not a.success and a.message else
+                      f"reset {req.handle[:40]!r} sigma {req.sigma}: "
+                      f"success {a.success}, message {a.message[:80]!r}")
+        elif which == 1:
+            req = ClassifyFailure.Request(state=[number(r) for _ in range(18)])
+            finite = all(math.isfinite(x) for x in req.state)
+            self.call("service /reskill/classify_failure", self.classify, req,
+                      lambda a: None if a.success or a.message else
+                      f"classify_failure refused without a reason (finite state: {finite})")
+        elif which == 2:
+            req = LoadModel.Request(path=r.choice(["/nonexistent/model.json", "", "relative.json",
+                                                   text(r), "/dev/null", "/proc/self/status",
+                                                   "/"]))
+            self.call("service /reskill/load_model", self.load, req,
+                      lambda a: None if not a.success and a.message else
+                      f"load_model {req.path[:40]!r}: success {a.success}, "
+                      f"message {a.message[:80]!r}")
+        else:
+            self.send_parameters()
+
+    def send_parameters(self):
+        r = self.rng
+        node = r.choice(NODES)
+        known = self.saved.get(node, [])
+        params = []
+        for _ in range(r.choice([1, 1, 3, 30])):
+            name = r.choice([p.name for p in known] + [text(r), "use_sim_time"]) if known else \
+                text(r)
+            v = ParameterValue()
+            t = r.choice([ParameterType.PARAMETER_BOOL, ParameterType.PARAMETER_INTEGER,
+                          ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_STRING,
+                          ParameterType.PARAMETER_DOUBLE_ARRAY, ParameterType.PARAMETER_NOT_SET])
+            v.type = t
+            if t == ParameterType.PARAMETER_BOOL:
+                v.bool_value = r.random() < 0.5
+            elif t == ParameterType.PARAMETER_INTEGER:
+                v.integer_value = r.choice([0, -1, 2 ** 63 - 1, -2 ** 63, 3])
+            elif t == ParameterType.PARAMETER_DOUBLE:
+                v.double_value = number(r, (-5, 5))
+            elif t == ParameterType.PARAMETER_STRING:
+                v.string_value = text(r)
+            elif t == ParameterType.PARAMETER_DOUBLE_ARRAY:
+                v.double_array_value = [number(r) for _ in range(r.choice([0, 2, 3, 4]))]
+            params.append(Parameter(name=name, value=v))
+
+        def check(a):
+            if len(a.results) != len(params):
+                return f"set_parameters on {node}: {len(a.results)} results for {len(params)}"
+            for p, res in zip(params, a.results):
+                if res.successful:
+                    self.storm.accepted[f"parameter {node}"] += 1
+                elif not res.reason:
+                    return f"set_parameters on {node} refused {p.name[:30]!r} without a reason"
+            return None
+        self.call(f"parameters {node}", self.params[node],
+                  SetParameters.Request(parameters=params), check)
+
+    def send_goal(self):
+        r = self.rng
+        kind = r.choice(list(self.actions))
+        if kind == "execute_task":
+            # The arm is never reset by a storm's goal (that moves it at once): the goal runs
+            # from where the arm is, on whatever the fuzzer publishes meanwhile.
+            goal = ExecuteTask.Goal(strategy=r.choice(STRATEGIES + [text(r)]),
+                                    max_skills=r.choice([0, 1, 2 ** 32 - 1]), reset=False,
+                                    seed=r.choice([0, 2 ** 64 - 1]), episode=r.randrange(9),
+                                    handle=r.choice(["", text(r)]), sigma=number(r),
+                                    bag=r.choice(["", "", text(r), "/nonexistent/dir/x.mcap"]))
+        elif kind == "train_recoveries":
+            # Every profile is one that cannot be read, so no storm's goal trains for minutes.
+            goal = TrainRecoveries.Goal(profile=r.choice(["/nonexistent.yaml", text(r) + ".yaml",
+                                                          "/dev/null", "/proc/self/status"]),
+                                        allocator=r.choice(["", "metareskill", text(r)]),
+                                        budget=r.choice([0, 1, 2 ** 32 - 1]),
+                                        seed=r.choice([-1, 0, 2 ** 63 - 1]),
+                                        resume=r.random() < 0.3, out=text(r))
+        elif kind == "gripper move":
+            goal = Move.Goal(width=number(r, (0, 0.08)), speed=number(r, (0, 0.2)))
+        elif kind == "gripper grasp":
+            goal = Grasp.Goal(width=number(r, (0, 0.08)), speed=number(r, (0, 0.2)),
+                              force=number(r, (0, 70)))
+            goal.epsilon.inner, goal.epsilon.outer = number(r, (0, 0.01)), number(r, (0, 0.01))
+        else:
+            goal = Homing.Goal()
+        storm = r.choice([1, 1, 1, 8])
+        for _ in range(storm):
+            sent = self.actions[kind].send_goal_async(goal)
+            # As a client does: ask for the result once the goal is accepted.
+            sent.add_done_callback(lambda f, kind=kind: f.result().accepted and self.results.append(
+                (kind, f.result(), f.result().get_result_async())))
+            self.goals.append((kind, sent, brief(goal)))
+            self.storm.sent[f"goal {kind}"] += 1
+
+    def send_cancel(self):
+        kind = self.rng.choice(list(self.cancels))
+        req = CancelGoal.Request()
+        req.goal_info.goal_id.uuid = list(uuid.UUID(int=self.rng.getrandbits(128)).bytes)
+        req.goal_info.stamp = stamp(self.rng, self.now_s)
+        self.call(f"cancel of an unknown {kind} goal", self.cancels[kind], req,
+                  lambda a: None if a.return_code == CancelGoal.Response.ERROR_UNKNOWN_GOAL_ID
+                  else f"a cancel of an unknown {kind} goal answered {a.return_code}")
+
+    # --- the storm ----------------------------------------------------------------------------
+
+    def spin(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.001)
+
+    def save_parameters(self):
+        """Each node's parameters as they are, to put back after the storm."""
+        for x in NODES:
+            lister = self.node.create_client(ListParameters, f"/{x}/list_parameters")
+            getter = self.node.create_client(GetParameters, f"/{x}/get_parameters")
+            names = self.answer(lister, ListParameters.Request()).result.names
+            values = self.answer(getter, GetParameters.Request(names=names)).values
+            self.saved[x] = [Parameter(name=n, value=v) for n, v in zip(names, values)]
+
+    def restore_parameters(self):
+        for x, params in self.saved.items():
+            a = self.answer(self.params[x], SetParameters.Request(parameters=params))
+            for p, res in zip(params, a.results):
+                if not res.successful and "read only" not in res.reason \
+                        and "at start" not in res.reason:
+                    self.storm.problem(f"{x} refused its own {p.name} back: {res.reason}")
+
+    def answer(self, client, request, timeout=20.0):
+        assert client.wait_for_service(timeout_sec=timeout), f"{client.srv_name} not served"
+        f = client.call_async(request)
+        end = time.monotonic() + timeout
+        while not f.done() and time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.01)
+        assert f.done(), f"no answer from {client.srv_name} in {timeout} s"
+        return f.result()
+
+    def run(self, count, seconds, rate=200.0):
+        """Sends `count` inputs at about `rate` a second, within `seconds`; then waits for every
+        answer and result, cancels what still runs, puts the parameters back and checks."""
+        start = time.monotonic()
+        for a in self.actions.values():
+            assert a.wait_for_server(timeout_sec=20), f"{a._action_name} not served"
+        self.save_parameters()
+        self.spin(0.5)
+        senders = [(self.send_topic, 10), (self.send_model, 1), (self.send_request, 4),
+                   (self.send_goal, 2), (self.send_cancel, 1)]
+        weights = [w for _, w in senders]
+        for i in range(count):
+            if time.monotonic() - start > seconds:
+                break
+            self.rng.choices(senders, weights)[0][0]()
+            self.spin(1.0 / rate)
+        self.settle(start + seconds + 60)
+        self.restore_parameters()
+        self.check_commands()
+        self.storm.elapsed = time.monotonic() - start
+        return self.storm
+
+    def settle(self, deadline):
+        """Every request answered and every goal ended (those still running are cancelled)."""
+        def settled():
+            return all(f.done() for _, f, _ in self.pending) and \
+                all(g.done() for _, g, _ in self.goals)
+        while not settled() and time.monotonic() < deadline:
+            rclpy.spin_once(self.node, timeout_sec=0.01)
+        for kind, f, check in self.pending:
+            if not f.done():
+                self.storm.problem(f"{kind}: no answer")
+                continue
+            why = check(f.result())
+            if why:
+                self.storm.problem(why)
+            elif not kind.startswith("parameters"):
+                self.storm.refused[kind] += 1
+        for kind, g, what in self.goals:
+            if not g.done():
+                self.storm.problem(f"goal {kind}: no response to {what}")
+            elif g.result().accepted:
+                self.storm.accepted[f"goal {kind}"] += 1
+            else:
+                self.storm.refused[f"goal {kind}"] += 1
+        for kind, h, _ in self.results:
+            h.cancel_goal_async()
+        results = [(kind, r) for kind, _, r in self.results]
+        end = time.monotonic() + 60
+        while not all(r.done() for _, r in results) and time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.01)
+        for kind, r in results:
+            if not r.done():
+                self.storm.problem(f"goal {kind}: no result 60 s after its cancel")
+                continue
+            res = r.result()
+            reason = getattr(res.result, "message", getattr(res.result, "error", None))
+            if res.status != 4 and reason == "" and kind not in ("gripper homing",):
+                self.storm.problem(f"goal {kind} ended with status {res.status} and no reason")
+        # A rejected goal's reason is on /rosout: the goal response has no field for it.
+        for kind, node in [("execute_task", "reskill_skill_executor"),
+                           ("train_recoveries", "reskill_recovery_trainer"),
+                           ("gripper move", "reskill_sim"), ("gripper grasp", "reskill_sim")]:
+            if self.storm.refused[f"goal {kind}"] and not any(
+                    m.name == node and m.level >= 30 for m in self.rosout):
+                self.storm.problem(f"{node} rejected {kind} goals and logged no reason")
+
+    def check_commands(self):
+        """The executor's equilibrium poses: inside its workspace box, within its speed limit."""
+        ex = {p.name: p.value for p in self.saved["reskill_skill_executor"]}
+        lo, hi = ex["workspace_min"].double_array_value, ex["workspace_max"].double_array_value
+        speed = ex["max_speed"].double_value
+        self.storm.commands = len(self.executor_poses)
+        for t, p, _ in self.executor_poses:
+            if not all(lo[k] - 1e-6 <= p[k] <= hi[k] + 1e-6 for k in range(3)):
+                self.storm.problem(f"the executor commanded {p} outside its box {lo}..{hi}")
+        for (t0, p0, _), (t1, p1, tcp) in zip(self.executor_poses, self.executor_poses[1:]):
+            # The executor's own rule (nodes/src/franka.rs, Limits::refusal) with the TCP as the
+            # sim measured it, not as junk on its stream said: a target no farther from the last
+            # one or from the arm than max_speed allows over the robot time between them, at
+            # least a 50 Hz period and at most 0.1 s (MAX_COMMAND_DT_NS).
+            # The executor takes a current pose that agrees with the joint states within 1 cm
+            # (POSE_AGREEMENT): one the fuzzer sent as the TCP held may be that far off.
+            step = min(math.dist(p0, p1), math.dist(tcp, p1))
+            self.storm.largest_step = max(self.storm.largest_step, step)
+            if step > speed * min(max(t1 - t0, 0.02), 0.1) + 0.012:
+                self.storm.problem(f"the executor's target jumped {step:.3f} m in "
+                                   f"{t1 - t0:.4f} s (max_speed {speed} m/s)")
