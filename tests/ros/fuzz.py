@@ -135,7 +135,8 @@ class Fuzzer:
             "/reskill/sim/world_state": n.create_publisher(WorldState, "/reskill/sim/world_state",
                                                            RELIABLE),
         }
-        # Announcements on /reskill/model are latched: the fuzzer's last one would outlive it.
+        # Latched, as the nodes take announcements; destroyed after the storm, so that the last
+        # junk one does not outlive it.
         self.model_pub = n.create_publisher(ModelInfo, "/reskill/model", LATCHED)
         self.reset = n.create_client(ResetEpisode, "/reskill/sim/reset")
         self.classify = n.create_client(ClassifyFailure, "/reskill/classify_failure")
@@ -159,9 +160,8 @@ class Fuzzer:
     # --- watches ------------------------------------------------------------------------------
 
     def on_joints(self, m):
-        if list(m.name[:7]) == JOINTS and len(m.position) >= 7 and (m.header.stamp.sec,
-                                                                     m.header.stamp.nanosec) \
-                not in self.own_stamps:
+        own = (m.header.stamp.sec, m.header.stamp.nanosec) in self.own_stamps
+        if not own and list(m.name[:7]) == JOINTS and len(m.position) >= 7:
             self.joints = list(m.position[:7])
             self.now_s = max(self.now_s, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)
 
@@ -454,6 +454,7 @@ class Fuzzer:
             self.rng.choices(senders, weights)[0][0]()
             self.spin(1.0 / rate)
         self.settle(start + seconds + 60)
+        self.node.destroy_publisher(self.model_pub)
         self.restore_parameters()
         self.check_commands()
         self.storm.elapsed = time.monotonic() - start
@@ -513,15 +514,21 @@ class Fuzzer:
         for t, p, _ in self.executor_poses:
             if not all(lo[k] - 1e-6 <= p[k] <= hi[k] + 1e-6 for k in range(3)):
                 self.storm.problem(f"the executor commanded {p} outside its box {lo}..{hi}")
-        for (t0, p0, _), (t1, p1, tcp) in zip(self.executor_poses, self.executor_poses[1:]):
+        # A held target is sent again every period: a step is measured from the last target
+        # that differed, over the robot time since it was set.
+        t0, p0 = self.executor_poses[0][:2] if self.executor_poses else (0.0, None)
+        for t1, p1, tcp in self.executor_poses[1:]:
+            if p1 == p0:
+                continue
             # The executor's own rule (nodes/src/franka.rs, Limits::refusal) with the TCP as the
             # sim measured it, not as junk on its stream said: a target no farther from the last
-            # one or from the arm than max_speed allows over the robot time between them, at
-            # least a 50 Hz period and at most 0.1 s (MAX_COMMAND_DT_NS).
-            # The executor takes a current pose that agrees with the joint states within 1 cm
-            # (POSE_AGREEMENT): one the fuzzer sent as the TCP held may be that far off.
+            # one or from the arm than max_speed allows over the robot time since the last one,
+            # at least a 50 Hz period and at most 0.1 s (MAX_COMMAND_DT_NS). The executor takes
+            # a current pose that agrees with the joint states within 1 cm (POSE_AGREEMENT):
+            # one the fuzzer sent as the TCP held may be that far off.
             step = min(math.dist(p0, p1), math.dist(tcp, p1))
             self.storm.largest_step = max(self.storm.largest_step, step)
             if step > speed * min(max(t1 - t0, 0.02), 0.1) + 0.012:
                 self.storm.problem(f"the executor's target jumped {step:.3f} m in "
                                    f"{t1 - t0:.4f} s (max_speed {speed} m/s)")
+            t0, p0 = t1, p1

@@ -311,12 +311,14 @@ impl Arm {
                 Halt::Failed(format!("{e}: is the arm (reskill_sim or franka_ros2) up?"))
             })?;
         }
+        self.robot.hold();
+        self.drain_judgements();
+        // A dry run's task starts too: the estimator's handle estimate then rests on this
+        // episode's observations, not on whatever it last saw.
+        self.event(SkillEvent::KIND_TASK, job.strategy.name(), true, -1, -1, "");
         if self.dry_run.is_some() {
             return self.plan(job, reports, result, &mut policy, &mut rng);
         }
-        self.robot.hold();
-        self.drain_judgements();
-        self.event(SkillEvent::KIND_TASK, job.strategy.name(), true, -1, -1, "");
         let mut actions = 0u32;
         let mut open_loop_belief = None;
         let message = loop {
