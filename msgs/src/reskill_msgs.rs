@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::builtin_interfaces::Time;
 use crate::std_msgs::Header;
 
 /// The dimensions of the world state reskill learns over.
@@ -61,7 +62,7 @@ impl crate::RosService for ResetEpisode {
 crate::parts!(ResetEpisodeRequest, ResetEpisodeResponse);
 
 /// The state estimator's belief over the world state (`/reskill/belief`).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Belief {
     pub header: Header,
     pub names: [String; STATE_DIM],
@@ -75,6 +76,8 @@ pub struct Belief {
     pub observations: u32,
     /// Robot actions (skill ends) counted since the task started.
     pub actions: u32,
+    /// The stamp of that task's start event (zero before any).
+    pub task_start: Time,
 }
 
 /// The precondition monitor's judgement of one belief (`/reskill/symbolic_state`).

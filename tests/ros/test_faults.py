@@ -87,13 +87,8 @@ def test_a_node_killed_mid_goal_is_restarted_and_the_next_goal_succeeds(rcl, lau
         assert r.status == 4 or (r.status == 6 and exe in r.result.message), r.result.message
     wait_for(lambda: child_of(launch.pid, exe) not in (None, pid), 20, f"a restarted {exe}")
     # The next goal runs whole with every node back (the monitor and classifier reload the
-    # model at start). A goal may meet a node still coming up: a restarted estimator that had
-    # not yet matched the executor's skill events misses the task's start, and its handle
-    # estimate rests on the episode before (seen once in a few runs); so give it a second try.
-    for attempt in range(2):
-        r = result_of(rcl, send(rcl, executor, task(**CLEAN)))
-        if r.status == 4 and r.result.success:
-            break
+    # model at start; a restarted estimator's beliefs name no task until the goal's start).
+    r = result_of(rcl, send(rcl, executor, task(**CLEAN)))
     assert r.status == 4 and r.result.success, r.result.message
     assert list(r.result.skills) == ["ReachAndGraspHandle", "RotateHandle", "PullHandle"]
     assert r.result.model_sha256 == hashlib.sha256(open(MODEL, "rb").read()).hexdigest()

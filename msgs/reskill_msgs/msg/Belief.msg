@@ -7,3 +7,5 @@ float64[18] variance          # per dimension (m^2, rad^2); 0: measured directly
 float64[9] handle_covariance  # row-major 3x3 covariance of handle_x, handle_y, handle_z (m^2)
 uint32 observations           # handle observations the estimate rests on (since its last reset)
 uint32 actions                # robot actions (skill ends) counted since the task started
+builtin_interfaces/Time task_start  # the stamp of that task's start event (zero before any):
+                                    # a belief of another task's counts is never taken for it

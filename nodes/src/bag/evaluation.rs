@@ -96,6 +96,8 @@ struct EpisodeBag<'a> {
     finger_names: Vec<String>,
     skills: Vec<String>,
     recoveries: Vec<String>,
+    /// The stamp of the task's start event, which its beliefs name.
+    task_start: Time,
 }
 
 impl<'a> EpisodeBag<'a> {
@@ -128,6 +130,7 @@ impl<'a> EpisodeBag<'a> {
             finger_names: (1..=2).map(|i| format!("{ARM}_finger_joint{i}")).collect(),
             skills: Vec::new(),
             recoveries: Vec::new(),
+            task_start: Time::ZERO,
         })
     }
 
@@ -184,6 +187,7 @@ fn ns(sim: &Sim) -> i64 {
 
 impl Watch for EpisodeBag<'_> {
     fn started(&mut self, sim: &Sim, strategy: Strategy) {
+        self.task_start = Self::header(sim).stamp;
         self.event(
             sim,
             SkillEvent::KIND_TASK,
@@ -237,6 +241,7 @@ impl Watch for EpisodeBag<'_> {
             // The protocol's estimate after k actions averages 4^k observations.
             observations: 4u32.saturating_pow(actions),
             actions,
+            task_start: self.task_start,
         };
         self.write(sim, "/reskill/belief", &b);
         let model = &self.bags.model;

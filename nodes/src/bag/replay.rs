@@ -170,7 +170,13 @@ fn recorded(bag: &Bag, topics: &Topics) -> anyhow::Result<Vec<(i64, Recorded)>> 
         let fail = |e: String| anyhow::anyhow!("{topic}: {e}");
         match ty.as_str() {
             "reskill_msgs/msg/Belief" => {
-                rest.push((published, Recorded::Belief(decode(cdr).map_err(fail)?)))
+                let b = decode(cdr).map_err(|e| {
+                    fail(format!(
+                        "{e} (a Belief recorded before beliefs named their task's start has no \
+                         task_start: replay such a bag with the reskill that recorded it)"
+                    ))
+                })?;
+                rest.push((published, Recorded::Belief(b)))
             }
             "reskill_msgs/msg/SymbolicState" => {
                 rest.push((published, Recorded::Symbolic(decode(cdr).map_err(fail)?)))
@@ -426,7 +432,8 @@ fn compare(report: &mut Report, estimated: &Belief, recorded: Option<&&Belief>) 
     let same = estimated.state == r.state
         && estimated.variance == r.variance
         && estimated.observations == r.observations
-        && estimated.actions == r.actions;
+        && estimated.actions == r.actions
+        && estimated.task_start == r.task_start;
     report.beliefs_identical += u64::from(same);
     let d = estimated
         .state

@@ -42,6 +42,8 @@ pub struct HandleFilter {
     recent: VecDeque<(i64, Vector3<f64>, Matrix3<f64>)>,
     observations: u64,
     actions: u32,
+    /// The stamp of the task's start the actions are counted from.
+    task_ns: Option<i64>,
 }
 
 /// Observations `recent` holds.
@@ -60,6 +62,7 @@ impl HandleFilter {
             recent: VecDeque::new(),
             observations: 0,
             actions: 0,
+            task_ns: None,
         }
     }
 
@@ -148,6 +151,7 @@ impl HandleFilter {
     pub fn restart(&mut self, stamp_ns: i64) {
         self.since_ns = stamp_ns;
         self.actions = 0;
+        self.task_ns = Some(stamp_ns);
         self.start_window();
     }
 
@@ -161,6 +165,11 @@ impl HandleFilter {
 
     pub fn actions(&self) -> u32 {
         self.actions
+    }
+
+    /// The stamp of the task's start, once one has started.
+    pub fn task_start(&self) -> Option<i64> {
+        self.task_ns
     }
 }
 
@@ -716,6 +725,7 @@ impl Estimator {
             handle_covariance,
             observations: self.filter.observations().min(u32::MAX as u64) as u32,
             actions: self.filter.actions(),
+            task_start: Time::from_nanos(self.filter.task_start().unwrap_or(0)),
         })
     }
 }
@@ -1015,6 +1025,36 @@ mod tests {
                 assert_eq!((b.state[0], b.state[world::TCP]), (x, x), "{mode} {k}");
             }
         }
+    }
+
+    #[test]
+    fn a_belief_names_the_task_its_counts_are_from() {
+        // A fresh estimator, and a task's start event that arrives 30 ms after its instant
+        // (40 ms): the beliefs already out name no task, the later ones this task.
+        let start = 40_000_000;
+        let mut inputs = instants(12);
+        let event = SkillEvent {
+            header: Header {
+                stamp: Time::from_nanos(start),
+                frame_id: String::new(),
+            },
+            kind: SkillEvent::KIND_TASK.into(),
+            start: true,
+            ..Default::default()
+        };
+        inputs.push((start + 30_000_000, Input::Event(event)));
+        inputs.sort_by_key(|(t, _)| *t);
+        let made = run(&mut estimator("protocol"), &inputs);
+        let named: Vec<(i64, i64)> = made
+            .iter()
+            .map(|b| (b.header.stamp.to_nanos(), b.task_start.to_nanos()))
+            .collect();
+        // Released before the event came (the window is 5 ms): of no task, stamped 40 and 50.
+        assert!(named.contains(&(start, 0)), "{named:?}");
+        let (of_task, _): (Vec<_>, Vec<_>) = named.iter().partition(|(_, task)| *task == start);
+        assert!(of_task.len() >= 5, "{named:?}");
+        assert!(of_task.iter().all(|(t, _)| *t > start), "{named:?}");
+        assert!(named.iter().all(|(_, task)| [0, start].contains(task)));
     }
 
     fn clone(input: &Input) -> Input {

@@ -17,6 +17,7 @@ use reskill::robot::hardware::{Robot, RobotError};
 use reskill::robot::kinematics::Joints;
 use reskill::robot::task::Task;
 use reskill::robot::world::WorldState;
+use reskill_msgs::builtin_interfaces::Time;
 use reskill_msgs::nav_msgs::Path;
 use reskill_msgs::reskill_msgs::{
     Belief, ExecuteTaskFeedback, ExecuteTaskGoal, ExecuteTaskResult, FailureMode, ResetEpisode,
@@ -65,6 +66,8 @@ pub(super) struct Arm {
     home_gripper: bool,
     /// The pre-flight passed (and the gripper was homed): from the first task that ran.
     ready: bool,
+    /// The stamp of the running task's start event: the beliefs decided on name it.
+    task_start: Time,
     /// A dry run's plans go here, and nothing to the arm.
     dry_run: Option<DryRun>,
 }
@@ -216,6 +219,7 @@ impl Arm {
             preflight,
             home_gripper: values.boolean("home_gripper"),
             ready: false,
+            task_start: Time::ZERO,
             dry_run,
         })
     }
@@ -315,14 +319,14 @@ impl Arm {
         self.drain_judgements();
         // A dry run's task starts too: the estimator's handle estimate then rests on this
         // episode's observations, not on whatever it last saw.
-        self.event(SkillEvent::KIND_TASK, job.strategy.name(), true, -1, -1, "");
+        self.task_start = self.event(SkillEvent::KIND_TASK, job.strategy.name(), true, -1, -1, "");
         if self.dry_run.is_some() {
             return self.plan(job, reports, result, &mut policy, &mut rng);
         }
         let mut actions = 0u32;
         let mut open_loop_belief = None;
         let message = loop {
-            let judged = self.judged(Some(actions), job, model.is_some())?;
+            let judged = self.judged(actions, job, model.is_some())?;
             let state = WorldState(judged.belief.state);
             if state.hinge_angle() >= self.task.scene.door.success_angle {
                 result.success = true;
@@ -420,7 +424,7 @@ impl Arm {
         policy: &mut Policy,
         rng: &mut impl rand::Rng,
     ) -> Result<String, Halt> {
-        let judged = self.judged(None, job, job.model.is_some())?;
+        let judged = self.judged(0, job, job.model.is_some())?;
         let state = WorldState(judged.belief.state);
         if state.hinge_angle() >= self.task.scene.door.success_angle {
             return Ok("dry run: the door is open already, so there is nothing to plan".into());
@@ -502,10 +506,20 @@ impl Arm {
         self.robot.wait_for_state(start).map_err(Halt::from)
     }
 
-    fn event(&self, kind: &str, skill: &str, start: bool, mode: i32, target: i32, outcome: &str) {
+    /// Publishes a skill event stamped with the robot's time; that stamp.
+    fn event(
+        &self,
+        kind: &str,
+        skill: &str,
+        start: bool,
+        mode: i32,
+        target: i32,
+        outcome: &str,
+    ) -> Time {
+        let stamp = ros::stamp(self.robot.now_ns());
         let _ = self.events.publish(SkillEvent {
             header: Header {
-                stamp: ros::stamp(self.robot.now_ns()),
+                stamp,
                 frame_id: String::new(),
             },
             kind: kind.into(),
@@ -515,6 +529,7 @@ impl Arm {
             target,
             outcome: outcome.into(),
         });
+        stamp
     }
 
     /// Logs why the latest grasp did not hold once the gripper's result has said so (it comes
@@ -537,14 +552,17 @@ impl Arm {
         while let Ok(Some(_)) = self.failure_modes.take() {}
     }
 
-    /// The first belief after `actions` robot actions that the protocol decides on (any belief
-    /// from now on, if `None`), judged by the monitor (when `judge`) and, on a failure, the
-    /// classifier, with the job's model. The arm holds its target while they come.
-    fn judged(&mut self, actions: Option<u32>, job: &Job, judge: bool) -> Result<Judged, Halt> {
+    /// The first belief of this task after `actions` robot actions that the protocol decides
+    /// on, judged by the monitor (when `judge`) and, on a failure, the classifier, with the job's
+    /// model. The arm holds its target while they come. A belief is of this task when it names
+    /// the task's start: one stamped after the start but made before the estimator had the start
+    /// event (it comes after the reset) holds the counts of the task before.
+    fn judged(&mut self, actions: u32, job: &Job, judge: bool) -> Result<Judged, Halt> {
         let after = self.robot.now_ns();
-        let needed = match actions {
-            Some(n) if self.protocol => 4u64.saturating_pow(n).min(self.max_observations),
-            _ => 1,
+        let needed = if self.protocol {
+            4u64.saturating_pow(actions).min(self.max_observations)
+        } else {
+            1
         };
         let sha = job.model.as_ref().map(|m| m.info.sha256.as_str());
         let deadline = Instant::now() + self.timeout;
@@ -558,7 +576,8 @@ impl Arm {
             while belief.is_none()
                 && let Ok(Some((b, _))) = self.beliefs.take()
             {
-                if actions.is_none_or(|n| b.actions == n)
+                if b.actions == actions
+                    && b.task_start == self.task_start
                     && u64::from(b.observations) >= needed
                     && b.header.stamp.to_nanos() >= after
                 {
@@ -618,9 +637,8 @@ impl Arm {
             "symbolic state" => "reskill_precondition_monitor (with the same model)",
             _ => "reskill_failure_classifier (with the same model)",
         };
-        let after = actions.map_or(String::new(), |n| format!(" after {n} actions"));
         Err(Halt::Failed(format!(
-            "no {waiting}{after} within {:?}: is {from} running?",
+            "no {waiting} after {actions} actions within {:?}: is {from} running?",
             self.timeout
         )))
     }
