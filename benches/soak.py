@@ -3,7 +3,7 @@ real_time_factor 1 (config/sim.yaml, as an arm runs), learned execute_task goals
 --minutes, on ROS domain 88 with DDS on loopback. Run after `cargo build --release` and
 `source target/ros/env.sh`:
 
-    python benches/soak.py MODEL.json [--minutes 30] [--door-sensing]
+    python benches/soak.py MODEL.json [--minutes 30] [--door-sensing] [--protocol]
 
 It prints the goals sent, the goals lost (not accepted within a minute, or without a result
 within five), RSS per node at the start and the end with the slope, the largest gap in the
@@ -68,13 +68,30 @@ class Gaps:
         self.count += 1
 
 
-def soak(model, minutes, door_sensing):
+# The in-process belief's estimator (config/evaluation.yaml's, at real time).
+PROTOCOL = """reskill_sim:
+  ros__parameters:
+    perception_rate: 100.0
+reskill_state_estimator:
+  ros__parameters:
+    estimator: protocol
+reskill_skill_executor:
+  ros__parameters:
+    estimator: protocol
+"""
+
+
+def soak(model, minutes, door_sensing, protocol):
     env = dict(os.environ, ROS_DOMAIN_ID=DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                RUST_LOG="error")
     os.environ.update(env)
+    params = ROOT / "target" / "soak" / "protocol.yaml"
+    params.parent.mkdir(parents=True, exist_ok=True)
+    params.write_text(PROTOCOL)
     launch = subprocess.Popen([str(BIN / "reskill"), "launch", "--model", model, "--logs",
                                str(ROOT / "target" / "soak"),
-                               *(["--door-sensing"] if door_sensing else [])], env=env,
+                               *(["--door-sensing"] if door_sensing else []),
+                               *(["--params", str(params)] if protocol else [])], env=env,
                               stdout=subprocess.PIPE, text=True)
     line = launch.stdout.readline()
     assert "up and matched" in line, line
@@ -143,5 +160,7 @@ if __name__ == "__main__":
     a.add_argument("--minutes", type=float, default=30.0)
     a.add_argument("--door-sensing", action="store_true",
                    help="the estimator takes the door's angles from the sim, as in-process")
+    a.add_argument("--protocol", action="store_true",
+                   help="the evaluation protocol's estimator (perception at 100 Hz), as in-process")
     args = a.parse_args()
-    soak(args.model, args.minutes, args.door_sensing)
+    soak(args.model, args.minutes, args.door_sensing, args.protocol)

@@ -131,6 +131,29 @@ impl Limits {
     }
 }
 
+/// The joint states taken lately, with their stamps (ns), oldest first: what the current poses
+/// are checked against.
+#[derive(Default)]
+struct RecentJoints(VecDeque<(i64, Joints)>);
+
+impl RecentJoints {
+    fn push(&mut self, ns: i64, q: Joints) {
+        if self.0.len() == JOINTS_KEPT {
+            self.0.pop_front();
+        }
+        self.0.push_back((ns, q));
+    }
+
+    /// Whether a current pose stamped `ns` at `at` lies where the joint states of its instant
+    /// (the nearest kept) put the TCP; true while there are none to tell.
+    fn agree(&self, ns: i64, at: &Vector3<f64>) -> bool {
+        let nearest = self.0.iter().min_by_key(|(t, _)| (t - ns).unsigned_abs());
+        nearest.is_none_or(|(_, q)| {
+            (kinematics::tcp_pose(q).translation.vector - at).norm() <= POSE_AGREEMENT
+        })
+    }
+}
+
 /// A state stream's rate in robot time, from the stamps since counting began.
 #[derive(Clone, Copy, Debug, Default)]
 struct Rate {
@@ -247,8 +270,7 @@ pub struct FrankaRobot {
     rates: [Rate; 3],
     /// Which of their samples were taken, in the same order.
     admission: [Admission; 3],
-    /// The joint states taken lately, with their stamps (ns), oldest first.
-    recent_joints: VecDeque<(i64, Joints)>,
+    recent_joints: RecentJoints,
     /// Current poses refused for disagreeing with the joint states.
     disagreeing: u64,
     /// Wakes the waits when state arrives.
@@ -367,7 +389,7 @@ impl FrankaRobot {
             commands,
             rates: [Rate::default(); 3],
             admission: [Admission::default(); 3],
-            recent_joints: VecDeque::with_capacity(JOINTS_KEPT),
+            recent_joints: RecentJoints::default(),
             disagreeing: 0,
             poll,
             events: Events::with_capacity(8),
@@ -401,10 +423,7 @@ impl FrankaRobot {
                     self.joints = q;
                     self.joints_ns = ns;
                     self.rates[0].tick(ns);
-                    if self.recent_joints.len() == JOINTS_KEPT {
-                        self.recent_joints.pop_front();
-                    }
-                    self.recent_joints.push_back((ns, q));
+                    self.recent_joints.push(ns, q);
                 }
             } else {
                 self.joint_names_seen = m.name;
@@ -422,7 +441,7 @@ impl FrankaRobot {
             let norm = (o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w).sqrt();
             let finite = values.iter().all(|v| v.is_finite()) && (norm - 1.0).abs() < 1e-3;
             let at = Vector3::new(p.x, p.y, p.z);
-            if finite && !self.agrees_with_joints(ns, &at) {
+            if finite && !self.recent_joints.agree(ns, &at) {
                 self.disagreeing += 1;
                 continue;
             }
@@ -458,18 +477,6 @@ impl FrankaRobot {
                 self.grasp_missed = Some(r.error);
             }
         }
-    }
-
-    /// Whether a current pose stamped `ns` at `at` lies where the joint states of its instant
-    /// (the nearest kept) put the TCP; true while there are none to tell.
-    fn agrees_with_joints(&self, ns: i64, at: &Vector3<f64>) -> bool {
-        let nearest = self
-            .recent_joints
-            .iter()
-            .min_by_key(|(t, _)| (t - ns).unsigned_abs());
-        nearest.is_none_or(|(_, q)| {
-            (kinematics::tcp_pose(q).translation.vector - at).norm() <= POSE_AGREEMENT
-        })
     }
 
     /// Waits until every state stream has reached `t_ns`.
@@ -776,5 +783,40 @@ impl Robot for FrankaRobot {
 
     fn time(&self) -> f64 {
         self.now_ns() as f64 * 1e-9
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_current_pose_agrees_only_with_the_joint_states_of_its_instant() {
+        let mut recent = RecentJoints::default();
+        let tcp = |q: &Joints| kinematics::tcp_pose(q).translation.vector;
+        let here = [0.1, -1.0, -0.2, -2.4, 0.0, 3.0, -0.9];
+        let there = [0.3, -0.7, -0.2, -2.2, 0.0, 3.1, -0.9];
+        assert!(
+            recent.agree(0, &Vector3::new(9.0, 9.0, 9.0)),
+            "none to tell yet"
+        );
+        recent.push(0, here);
+        recent.push(10_000_000, there);
+        assert!((tcp(&here) - tcp(&there)).norm() > 0.05);
+        // Its own instant's TCP within the tolerance, not another's, nor 0.3 m off.
+        let off = |v: Vector3<f64>, d: f64| v + Vector3::new(0.0, 0.0, d);
+        assert!(recent.agree(1_000_000, &off(tcp(&here), 0.008)));
+        assert!(!recent.agree(1_000_000, &off(tcp(&here), 0.012)));
+        assert!(!recent.agree(1_000_000, &tcp(&there)));
+        assert!(recent.agree(9_000_000, &tcp(&there)));
+        assert!(!recent.agree(9_000_000, &off(tcp(&there), 0.3)));
+        // Ahead of every joint state: the latest's.
+        assert!(recent.agree(600_000_000, &tcp(&there)));
+        assert!(!recent.agree(600_000_000, &off(tcp(&there), -0.3)));
+        // The oldest go once JOINTS_KEPT are kept.
+        for k in 1..=JOINTS_KEPT as i64 {
+            recent.push(10_000_000 * (k + 1), there);
+        }
+        assert!(!recent.agree(0, &tcp(&here)));
     }
 }

@@ -1,14 +1,16 @@
 """A seeded fuzzer over DDS for the node set that `reskill launch` starts: random and malformed
 messages, service requests, parameters, goals and cancels on every input of every node (NaN,
 infinities, huge and negative numbers, empty and very long strings, unknown names, wrong frames,
-out-of-order, duplicate and future stamps, goal storms, cancels of unknown goals).
+out-of-order, duplicate and future stamps, goal storms, cancels of unknown goals), after a
+phase of current poses off the joint states while a task starts and is cancelled.
 
-`storm` sends them, bounded in count and time, and returns what came of them; `Storm.problems`
+`Fuzzer.run` sends them, bounded in count and time, and returns what came of them; `Storm.problems`
 lists every broken promise: an input left unanswered, a refusal without a reason, an equilibrium
 pose of the executor outside its workspace box or faster than its speed limit, the arm leaving
 the Panda's reach. `tests/ros/test_fuzz.py` runs it at a small size and then checks that every
 node still runs and a normal goal succeeds; `benches/fuzz.py` runs it at a large one."""
 
+import bisect
 import math
 import random
 import struct
@@ -56,6 +58,7 @@ class Storm:
         self.refused = Counter()    # refusals (with their reason) per kind
         self.accepted = Counter()   # goals and parameters taken
         self.problems = []          # broken promises, each a sentence
+        self.disagreeing = 0        # current poses sent off the joint states during a task
         self.commands = 0           # the executor's equilibrium poses seen
         self.largest_step = 0.0     # m between two of them
         self.elapsed = 0.0
@@ -68,6 +71,7 @@ class Storm:
         return {"inputs": sum(self.sent.values()), "by kind": dict(sorted(self.sent.items())),
                 "refused": dict(sorted(self.refused.items())),
                 "accepted": dict(sorted(self.accepted.items())),
+                "disagreeing current poses": self.disagreeing,
                 "executor commands": self.commands,
                 "largest executor step (m)": round(self.largest_step, 4),
                 "seconds": round(self.elapsed, 1), "problems": self.problems}
@@ -103,13 +107,15 @@ class Fuzzer:
     def __init__(self, node, seed):
         self.node = node
         self.rng = random.Random(seed)
+        self.disagreeing_rng = random.Random(f"{seed} disagreeing")  # leaves the storm's draws be
         self.storm = Storm()
         self.now_s = 0.0          # the robot's time, from the state streams
         self.tcp = [0.4, 0.0, 0.4]
         self.joints = [0.0] * 7
         self.own_stamps = set()   # (sec, nanosec) of every stamp this fuzzer sent
         self.own_poses = set()    # `pose_key` of its equilibrium poses
-        self.executor_poses = []  # (stamp s, [x, y, z], the TCP then) of everyone else's
+        self.executor_poses = []  # (stamp s, [x, y, z]) of everyone else's
+        self.tcps = []            # (stamp s, [x, y, z]) of the sim's current poses
         self.rosout = []
         self.pending = []         # (kind, future, check)
         self.goals = []           # (kind, goal response future, the goal in brief)
@@ -171,6 +177,7 @@ class Fuzzer:
         if key in self.own_stamps:
             return
         self.tcp = [p.x, p.y, p.z]
+        self.tcps.append((key[0] + key[1] * 1e-9, self.tcp))
         if math.dist([p.x, p.y, p.z], [0.0, 0.0, SHOULDER_Z]) > REACH or p.z < 0.0:
             self.storm.problem(f"the TCP left the Panda's reach: [{p.x:.3f}, {p.y:.3f}, {p.z:.3f}]")
 
@@ -179,7 +186,7 @@ class Fuzzer:
         if self.pose_key(m) in self.own_poses:
             return
         self.executor_poses.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
-                                    [p.x, p.y, p.z], list(self.tcp)))
+                                    [p.x, p.y, p.z]))
 
     @staticmethod
     def pose_key(m):
@@ -386,14 +393,51 @@ class Fuzzer:
             goal.epsilon.inner, goal.epsilon.outer = number(r, (0, 0.01)), number(r, (0, 0.01))
         else:
             goal = Homing.Goal()
-        storm = r.choice([1, 1, 1, 8])
-        for _ in range(storm):
-            sent = self.actions[kind].send_goal_async(goal)
-            # As a client does: ask for the result once the goal is accepted.
-            sent.add_done_callback(lambda f, kind=kind: f.result().accepted and self.results.append(
-                (kind, f.result(), f.result().get_result_async())))
-            self.goals.append((kind, sent, brief(goal)))
-            self.storm.sent[f"goal {kind}"] += 1
+        for _ in range(r.choice([1, 1, 1, 8])):
+            self.send(kind, goal)
+
+    def send(self, kind, goal):
+        sent = self.actions[kind].send_goal_async(goal)
+        # As a client does: ask for the result once the goal is accepted.
+        sent.add_done_callback(lambda f, kind=kind: f.result().accepted and self.results.append(
+            (kind, f.result(), f.result().get_result_async())))
+        self.goals.append((kind, sent, brief(goal)))
+        self.storm.sent[f"goal {kind}"] += 1
+
+    def send_disagreeing_poses(self, seconds):
+        """Current poses stamped as the arm's own, in its frame, well formed, but up to a metre
+        from where the joint states put the TCP, while a task (open loop, from where the arm
+        is) starts, runs and is cancelled: the executor holds the arm where it believes the TCP
+        is at each, so it must not take them for its TCP."""
+        end = time.monotonic() + seconds
+        goal = cancelled = None
+        while time.monotonic() < end:
+            left = end - time.monotonic()
+            if goal is None and left < 0.75 * seconds:
+                goal = self.actions["execute_task"].send_goal_async(
+                    ExecuteTask.Goal(strategy="open-loop", reset=False))
+            elif goal is not None and goal.done() and not cancelled and left < 0.25 * seconds:
+                cancelled = goal.result().cancel_goal_async()
+            m = PoseStamped()
+            m.header.frame_id = "panda_link0"
+            # Up to half a second on from the stream as this node last saw it: ahead of the
+            # arm's own samples, as a stream's next one is (the lockstep sim runs on meanwhile).
+            t = round((self.now_s + self.disagreeing_rng.uniform(0.3, 0.95)) * 1e9)
+            m.header.stamp = Time(sec=t // 1000000000, nanosec=t % 1000000000)
+            self.own_stamps.add((m.header.stamp.sec, m.header.stamp.nanosec))
+            p = m.pose.position
+            p.x, p.y, p.z = (c + self.disagreeing_rng.choice([-0.3, 0.3, 1.0]) for c in self.tcp)
+            m.pose.orientation.x = 1.0
+            self.pub[CURRENT_POSE].publish(m)
+            self.storm.disagreeing += 1
+            self.spin(0.005)
+        if goal is None or not goal.done() or not goal.result().accepted or cancelled is None:
+            self.storm.problem("the open-loop task under disagreeing poses was not accepted")
+            return
+        result = goal.result().get_result_async()
+        end = time.monotonic() + 30
+        while not result.done() and time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.01)
 
     def send_cancel(self):
         kind = self.rng.choice(list(self.cancels))
@@ -445,6 +489,7 @@ class Fuzzer:
             assert a.wait_for_server(timeout_sec=20), f"{a._action_name} not served"
         self.save_parameters()
         self.spin(0.5)
+        self.send_disagreeing_poses(2.0)
         senders = [(self.send_topic, 10), (self.send_model, 1), (self.send_request, 4),
                    (self.send_goal, 2), (self.send_cancel, 1)]
         weights = [w for _, w in senders]
@@ -498,11 +543,14 @@ class Fuzzer:
             if res.status != 4 and reason == "" and kind not in ("gripper homing",):
                 self.storm.problem(f"goal {kind} ended with status {res.status} and no reason")
         # A rejected goal's reason is on /rosout: the goal response has no field for it.
-        for kind, node in [("execute_task", "reskill_skill_executor"),
-                           ("train_recoveries", "reskill_recovery_trainer"),
-                           ("gripper move", "reskill_sim"), ("gripper grasp", "reskill_sim")]:
+        for kind, node, said in [("execute_task", "reskill_skill_executor", "task goal refused"),
+                                 ("train_recoveries", "reskill_recovery_trainer",
+                                  "training goal refused"),
+                                 ("gripper move", "reskill_sim", "gripper goal refused"),
+                                 ("gripper grasp", "reskill_sim", "gripper goal refused")]:
             if self.storm.refused[f"goal {kind}"] and not any(
-                    m.name == node and m.level >= 30 for m in self.rosout):
+                    m.name == node and m.level >= 30 and m.msg.startswith(said)
+                    for m in self.rosout):
                 self.storm.problem(f"{node} rejected {kind} goals and logged no reason")
 
     def check_commands(self):
@@ -511,13 +559,21 @@ class Fuzzer:
         lo, hi = ex["workspace_min"].double_array_value, ex["workspace_max"].double_array_value
         speed = ex["max_speed"].double_value
         self.storm.commands = len(self.executor_poses)
-        for t, p, _ in self.executor_poses:
+        for t, p in self.executor_poses:
             if not all(lo[k] - 1e-6 <= p[k] <= hi[k] + 1e-6 for k in range(3)):
                 self.storm.problem(f"the executor commanded {p} outside its box {lo}..{hi}")
         # A held target is sent again every period: a step is measured from the last target
         # that differed, over the robot time since it was set.
-        t0, p0 = self.executor_poses[0][:2] if self.executor_poses else (0.0, None)
-        for t1, p1, tcp in self.executor_poses[1:]:
+        # The TCP at a target's instant: the sim's latest pose stamped by then (by stamp, not by
+        # arrival: one topic's samples may come after another's).
+        self.tcps.sort()
+        stamps = [t for t, _ in self.tcps]
+
+        def tcp_at(t):
+            return self.tcps[max(bisect.bisect_right(stamps, t) - 1, 0)][1] if stamps else [0] * 3
+
+        t0, p0 = self.executor_poses[0] if self.executor_poses else (0.0, None)
+        for t1, p1 in self.executor_poses[1:]:
             if p1 == p0:
                 continue
             # The executor's own rule (nodes/src/franka.rs, Limits::refusal) with the TCP as the
@@ -526,7 +582,7 @@ class Fuzzer:
             # at least a 50 Hz period and at most 0.1 s (MAX_COMMAND_DT_NS). The executor takes
             # a current pose that agrees with the joint states within 1 cm (POSE_AGREEMENT):
             # one the fuzzer sent as the TCP held may be that far off.
-            step = min(math.dist(p0, p1), math.dist(tcp, p1))
+            step = min(math.dist(p0, p1), math.dist(tcp_at(t1), p1))
             self.storm.largest_step = max(self.storm.largest_step, step)
             if step > speed * min(max(t1 - t0, 0.02), 0.1) + 0.012:
                 self.storm.problem(f"the executor's target jumped {step:.3f} m in "

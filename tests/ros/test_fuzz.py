@@ -46,10 +46,13 @@ def test_a_storm_of_bad_input_breaks_nothing_and_a_normal_goal_then_succeeds(rcl
     summary = storm.summary()
     assert not storm.problems, summary
     assert summary["inputs"] >= 300, summary
-    # Every kind of input was tried, and most were refused.
+    # Every kind of input was tried, and many were refused; some of them goals.
     kinds = {k.split(" ", 1)[0] for k in storm.sent}
     assert kinds == {"message", "service", "parameters", "goal", "cancel"}, summary
-    assert sum(storm.refused.values()) > summary["inputs"] / 4, summary
+    assert sum(storm.refused.values()) > summary["inputs"] / 5, summary
+    assert storm.refused["goal gripper move"] + storm.refused["goal gripper grasp"] > 0, summary
+    # The current poses sent off the joint states while a task ran moved none of its targets.
+    assert summary["disagreeing current poses"] > 100 and summary["executor commands"] > 0, summary
     assert {exe: child_of(launch.pid, exe) for exe in NODES} == pids, "a node was restarted"
     # An episode the nominal skills open with an exact estimate, from a fresh reset.
     goal = ExecuteTask.Goal(strategy="learned", reset=True, seed=7, episode=6, sigma=0.0)
