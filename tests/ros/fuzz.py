@@ -148,12 +148,16 @@ class Fuzzer:
         self.classify = n.create_client(ClassifyFailure, "/reskill/classify_failure")
         self.load = n.create_client(LoadModel, "/reskill/load_model")
         self.params = {x: n.create_client(SetParameters, f"/{x}/set_parameters") for x in NODES}
+        deep = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        qos = dict(goal_service_qos_profile=deep, result_service_qos_profile=deep,
+                   cancel_service_qos_profile=deep)
         self.actions = {
-            "execute_task": ActionClient(n, ExecuteTask, "/reskill/execute_task"),
-            "train_recoveries": ActionClient(n, TrainRecoveries, "/reskill/train_recoveries"),
-            "gripper move": ActionClient(n, Move, "/franka_gripper/move"),
-            "gripper grasp": ActionClient(n, Grasp, "/franka_gripper/grasp"),
-            "gripper homing": ActionClient(n, Homing, "/franka_gripper/homing"),
+            "execute_task": ActionClient(n, ExecuteTask, "/reskill/execute_task", **qos),
+            "train_recoveries": ActionClient(n, TrainRecoveries, "/reskill/train_recoveries",
+                                             **qos),
+            "gripper move": ActionClient(n, Move, "/franka_gripper/move", **qos),
+            "gripper grasp": ActionClient(n, Grasp, "/franka_gripper/grasp", **qos),
+            "gripper homing": ActionClient(n, Homing, "/franka_gripper/homing", **qos),
         }
         self.cancels = {k: n.create_client(CancelGoal, f"{a._action_name}/_action/cancel_goal")
                         for k, a in self.actions.items()}
