@@ -31,8 +31,9 @@ TYPES = {
     "reskill_msgs/msg/FailureMode": FailureMode,
     "reskill_msgs/msg/SkillEvent": SkillEvent,
 }
-STRATEGIES = ["learned", "retry", "recover-to-prev", "recover-to-start", "learned-to-prev",
-              "learned-to-start", "no-recovery", "open-loop"]
+# Every strategy: the sample model has heuristic edges, so learned+heuristics is evaluated too.
+STRATEGIES = ["learned", "learned+heuristics", "retry", "recover-to-prev", "recover-to-start",
+              "learned-to-prev", "learned-to-start", "no-recovery", "open-loop"]
 
 
 def evaluate(out, threads):
