@@ -344,24 +344,37 @@ where
     A::Goal: Clone,
 {
     let name = client.name().to_string();
-    // A goal sent before discovery matched the server is lost: send again each second.
+    // A goal sent before discovery matched the server is lost: send again each second. A busy
+    // server (loading a model) may answer an earlier one late, and refuse the later ones as one
+    // under way: the goal is whichever it accepted.
     let deadline = Instant::now() + Duration::from_secs(30);
+    let mut sent = Vec::new();
+    let mut refused = 0;
     let goal_id = 'sent: loop {
         anyhow::ensure!(
             Instant::now() < deadline,
             "no answer from {name} within 30 s"
         );
         set.watch()?;
-        let (req, id) = client
-            .send_goal(goal.clone())
-            .map_err(|e| anyhow::anyhow!("{name}: {e:?}"))?;
-        let sent = Instant::now();
-        while sent.elapsed() < Duration::from_secs(1) {
-            match client.receive_goal_response(req) {
-                Ok(Some(r)) if r.accepted => break 'sent id,
-                Ok(Some(_)) => anyhow::bail!("{name} refused the goal (one is under way)"),
-                _ => std::thread::sleep(Duration::from_millis(1)),
+        sent.push(
+            client
+                .send_goal(goal.clone())
+                .map_err(|e| anyhow::anyhow!("{name}: {e:?}"))?,
+        );
+        let since = Instant::now();
+        while since.elapsed() < Duration::from_secs(1) {
+            for (req, id) in &sent {
+                match client.receive_goal_response(*req) {
+                    Ok(Some(r)) if r.accepted => break 'sent *id,
+                    Ok(Some(_)) => refused += 1,
+                    _ => {}
+                }
             }
+            anyhow::ensure!(
+                refused < sent.len(),
+                "{name} refused the goal (one is under way)"
+            );
+            std::thread::sleep(Duration::from_millis(1));
         }
     };
     let mut req = client
