@@ -105,6 +105,10 @@ enum Command {
         /// Random seed (default from the profile).
         #[arg(long)]
         seed: Option<u64>,
+        /// Let the allocator plan over the hand-engineered edges too (the profile's
+        /// `graph: heuristic_edges: true`).
+        #[arg(long)]
+        heuristic_edges: bool,
         /// Continue from the checkpoint next to --out.
         #[arg(long)]
         resume: bool,
@@ -241,6 +245,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             allocator,
             budget,
             seed,
+            heuristic_edges,
             resume,
             json,
             task: task_args,
@@ -255,6 +260,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if let Some(s) = seed {
                 cfg.seed = s;
             }
+            cfg.graph.heuristic_edges |= heuristic_edges;
             cfg.validate(&config).map_err(InputError::from)?;
             let task = task(&task_args, &cfg.handle)?;
             let bar = progress(cfg.allocation.budget as u64, json);
@@ -383,14 +389,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let mut pictures = Vec::new();
             for m in &models {
                 let model = Model::load_complete(m).map_err(InputError::from)?;
-                runs.push(reskill::results::report::Run::of(&model.state));
+                let stem = m
+                    .file_stem()
+                    .map_or("model".into(), |s| s.to_string_lossy());
+                runs.push(reskill::results::report::Run::of(&stem, &model.state));
                 if graph {
                     let values = model.state.graph.value_iteration().map_err(|e| {
                         InputError::Flag(format!("{}: its skill graph: {e}", m.display()))
                     })?;
-                    let stem = m
-                        .file_stem()
-                        .map_or("model".into(), |s| s.to_string_lossy());
                     pictures.push((
                         format!("{stem}-graph"),
                         reskill::results::graph_picture::svg(&model.state, &values),
@@ -421,6 +427,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 md.push_str(&reskill::results::report::recovery_tables(&eval));
                 md.push('\n');
             }
+            md.push_str(&reskill::results::report::runs_table(&runs));
+            md.push('\n');
             md.push_str(&reskill::results::report::comparison_table(&runs));
             md.push_str("\n![VoF](vof.svg)\n\n![allocation](allocation.svg)\n");
             std::fs::write(out.join("results.md"), &md)?;

@@ -13,6 +13,10 @@ use std::fmt::Write;
 
 /// One training run as the report sees it.
 pub struct Run {
+    /// The model file's name, without its extension.
+    pub name: String,
+    /// The allocator, `+ heuristic edges` when it planned over the hand-engineered edges too (a
+    /// run of its own in the plots).
     pub allocator: String,
     pub seed: u64,
     /// VoF before any query, then after each.
@@ -22,19 +26,25 @@ pub struct Run {
 }
 
 impl Run {
-    pub fn of(state: &TrainingState) -> Self {
+    pub fn of(name: &str, state: &TrainingState) -> Self {
         let mut vof = vec![state.initial_vof];
         let mut allocation = BTreeMap::new();
         for r in &state.log {
             vof.push(r.vof);
             *allocation.entry((r.failure_mode, r.target)).or_insert(0) += 1;
         }
-        let name = serde_json::to_value(state.config.allocation.allocator)
+        let allocator = serde_json::to_value(state.config.allocation.allocator)
             .ok()
             .and_then(|v| v.as_str().map(str::to_string))
             .unwrap_or_default();
+        let allocator = if state.config.graph.heuristic_edges {
+            format!("{allocator} + heuristic edges")
+        } else {
+            allocator
+        };
         Run {
-            allocator: name,
+            name: name.to_string(),
+            allocator,
             seed: state.config.seed,
             vof,
             allocation,
@@ -188,6 +198,28 @@ pub fn recovery_tables(eval: &Evaluation) -> String {
         recovery_table("failure mode", &modes, &by_mode),
         recovery_table("failure kind", &kinds, &eval.by_failure_kind)
     )
+}
+
+/// Per training run: its final VoF and the queries it spent to first reach it (a run that
+/// plans over the hand-engineered edges may need far fewer than its budget).
+pub fn runs_table(runs: &[Run]) -> String {
+    let mut s = String::from(
+        "| model | allocator | seed | queries | initial VoF | final VoF | queries to reach the final VoF |\n|---|---|---|---|---|---|---|\n",
+    );
+    for r in runs {
+        let last = r.vof.last().copied().unwrap_or(f64::NAN);
+        let reached = r.vof.iter().position(|&v| v >= last - 1e-9).unwrap_or(0);
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.3} | {last:.3} | {reached} |",
+            r.name,
+            r.allocator,
+            r.seed,
+            r.vof.len() - 1,
+            r.vof.first().copied().unwrap_or(f64::NAN),
+        );
+    }
+    s
 }
 
 /// Per seed: MetaReSkill's final VoF against round-robin's, and the share of the budget
@@ -454,11 +486,22 @@ mod tests {
 
     fn run(allocator: &str, vof: Vec<f64>) -> Run {
         Run {
+            name: format!("{allocator}-1"),
             allocator: allocator.into(),
             seed: 1,
             vof,
             allocation: BTreeMap::new(),
         }
+    }
+
+    #[test]
+    fn a_run_reaches_its_final_vof_at_the_first_query_that_gives_it() {
+        let table = runs_table(&[run("metareskill", vec![-100.0, -5.0, -3.0, -4.0, -3.0])]);
+        let row = table.lines().nth(2).expect("one row");
+        assert_eq!(
+            row,
+            "| metareskill-1 | metareskill | 1 | 4 | -100.000 | -3.000 | 2 |"
+        );
     }
 
     #[test]
