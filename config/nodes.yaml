@@ -26,6 +26,8 @@ reskill_state_estimator:
     handle_pose_topic: /reskill/perception/handle_pose
     skill_events_topic: /reskill/skill_events   # skill ends are robot actions (protocol mode)
     belief_topic: /reskill/belief
+    tf_topic: /tf                  # the believed handle frame (believed_handle), for a viewer ...
+    view_rate: 30.0                # ... at most this often per second of the beliefs' stamps
 
 reskill_precondition_monitor:
   ros__parameters:

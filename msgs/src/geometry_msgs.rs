@@ -1,4 +1,4 @@
-//! geometry_msgs: poses, plain, stamped and with covariance.
+//! geometry_msgs: poses, plain, stamped and with covariance, and the transforms of tf2.
 
 use serde::{Deserialize, Serialize};
 use serde_big_array::BigArray;
@@ -68,6 +68,27 @@ pub struct PoseWithCovarianceStamped {
     pub pose: PoseWithCovariance,
 }
 
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Transform {
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
+/// The pose of `child_frame_id` in `header.frame_id` (the parent): one edge of the TF tree.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransformStamped {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub transform: Transform,
+}
+
 crate::messages!("geometry_msgs":
     Point = "Point",
     Quaternion = "Quaternion",
@@ -75,4 +96,7 @@ crate::messages!("geometry_msgs":
     PoseStamped = "PoseStamped",
     PoseWithCovariance = "PoseWithCovariance",
     PoseWithCovarianceStamped = "PoseWithCovarianceStamped",
+    Vector3 = "Vector3",
+    Transform = "Transform",
+    TransformStamped = "TransformStamped",
 );

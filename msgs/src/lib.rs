@@ -2,9 +2,9 @@
 //!
 //! One module per ROS package, one Rust type per message (and per request, response, goal,
 //! result and feedback), with the fields of the `.msg`, `.srv` and `.action` files in the same
-//! order: serde's field order is the CDR layout. `reskill_msgs` and the `franka_msgs` stand-in
-//! are defined by the interface packages beside this crate (`msgs/reskill_msgs`,
-//! `msgs/franka_msgs`); the others mirror the standard Jazzy definitions. `tests/interfaces.rs`
+//! order: serde's field order is the CDR layout. `reskill_msgs` and the `franka_msgs` and
+//! `tf2_msgs` stand-ins are defined by the interface packages beside this crate
+//! (`msgs/reskill_msgs`, `msgs/franka_msgs`, `msgs/tf2_msgs`); the others mirror the standard Jazzy definitions. `tests/interfaces.rs`
 //! checks both against the definition files.
 //!
 //! [`RosType`], [`RosService`] and [`RosAction`] carry each interface's ROS name, so node code
@@ -26,6 +26,7 @@ pub mod rosgraph_msgs;
 pub mod sensor_msgs;
 pub mod std_msgs;
 pub mod std_srvs;
+pub mod tf2_msgs;
 
 /// A message type and its ROS name `PACKAGE/msg/NAME`.
 pub trait RosType {

@@ -2,7 +2,8 @@
 //! order, type), since serde's field order is the CDR layout and a mismatch garbles the wire
 //! silently.
 //!
-//! The project's own packages are read from `msgs/franka_msgs` and `msgs/reskill_msgs`. The
+//! The project's own packages are read from `msgs/franka_msgs`, `msgs/reskill_msgs` and the
+//! `msgs/tf2_msgs` stand-in. The
 //! standard ones are read from the ROS 2 prefixes in `AMENT_PREFIX_PATH` (scripts/ros-env's
 //! venv), and only when it is set. The Rust side is read through serde with serde-reflection.
 
@@ -12,7 +13,8 @@ use std::path::{Path, PathBuf};
 use reskill_msgs::builtin_interfaces::Time;
 use reskill_msgs::franka_msgs::{Grasp, GraspEpsilon, Homing, Move};
 use reskill_msgs::geometry_msgs::{
-    Point, Pose, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion,
+    Point, Pose, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion, Transform,
+    TransformStamped, Vector3,
 };
 use reskill_msgs::nav_msgs::Path as NavPath;
 use reskill_msgs::reskill_msgs::{
@@ -23,12 +25,13 @@ use reskill_msgs::rosgraph_msgs::Clock;
 use reskill_msgs::sensor_msgs::JointState;
 use reskill_msgs::std_msgs::{Header, StringMsg};
 use reskill_msgs::std_srvs::Trigger;
+use reskill_msgs::tf2_msgs::TFMessage;
 use reskill_msgs::{RosAction, RosService, RosType};
 use serde::de::DeserializeOwned;
 use serde_reflection::{ContainerFormat, Format, Registry, Tracer, TracerConfig};
 
 /// The packages defined in this repository; the others come from a ROS 2 install.
-const OWN_PACKAGES: [&str; 2] = ["franka_msgs", "reskill_msgs"];
+const OWN_PACKAGES: [&str; 3] = ["franka_msgs", "reskill_msgs", "tf2_msgs"];
 
 // ---------------------------------------------------------------------------------------------
 // The definition files
@@ -244,6 +247,10 @@ fn rust_types() -> (Vec<Interface>, Registry, BTreeMap<String, String>) {
     .msg::<PoseStamped>()
     .msg::<PoseWithCovariance>()
     .msg::<PoseWithCovarianceStamped>()
+    .msg::<Vector3>()
+    .msg::<Transform>()
+    .msg::<TransformStamped>()
+    .msg::<TFMessage>()
     .msg::<NavPath>()
     .msg::<JointState>()
     .msg::<Clock>()

@@ -87,6 +87,9 @@ def test_the_whole_graph_is_visible_with_its_types(rcl, launch):
         "/reskill/model": "reskill_msgs/msg/ModelInfo",
         "/reskill/training_progress": "reskill_msgs/msg/TrainingProgress",
         "/cartesian_impedance_example_controller/equilibrium_pose": "geometry_msgs/msg/PoseStamped",
+        "/joint_states": "sensor_msgs/msg/JointState",
+        "/tf": "tf2_msgs/msg/TFMessage",
+        "/tf_static": "tf2_msgs/msg/TFMessage",
     }
     # The actions' hidden topics, with the action types.
     want["/reskill/execute_task/_action/feedback"] = "reskill_msgs/action/ExecuteTask_FeedbackMessage"

@@ -15,6 +15,7 @@ from rcl_interfaces.msg import Log, Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from reskill_msgs.msg import Belief, FailureMode, ModelInfo, SkillEvent, SymbolicState
 from reskill_msgs.srv import ClassifyFailure
+from tf2_msgs.msg import TFMessage
 
 from conftest import BIN, OTHER_DOMAIN, ROOT, Sim, start, wait_for
 
@@ -124,6 +125,29 @@ def test_the_belief_has_the_18_named_finite_dimensions(rcl, nodes):
     # At the start pose the gripper is open (the sum of both fingers).
     assert b.state[7] == pytest.approx(0.08, abs=0.002)
     rcl.destroy_subscription(beliefs.sub)
+
+
+def test_the_believed_handle_is_a_frame_at_the_beliefs_handle(rcl, nodes):
+    """For a viewer: /tf carries `believed_handle` in the belief's frame, at the belief's handle
+    position and stamp, 30 a second of the beliefs' stamps (they come at the sim's 100)."""
+    beliefs = Inbox(rcl, Belief, "/reskill/belief", QoSProfile(depth=1000,
+                                                             reliability=ReliabilityPolicy.RELIABLE))
+    tf = Inbox(rcl, TFMessage, "/tf")
+    beliefs.after(rcl, 300, "beliefs", timeout=30)
+    by_stamp = {(b.header.stamp.sec, b.header.stamp.nanosec): b for b in beliefs.msgs}
+    believed = [t for m in tf.msgs for t in m.transforms if t.child_frame_id == "believed_handle"]
+    matched = [(t, by_stamp[(t.header.stamp.sec, t.header.stamp.nanosec)]) for t in believed
+               if (t.header.stamp.sec, t.header.stamp.nanosec) in by_stamp]
+    assert len(matched) >= 50, f"{len(matched)} believed handle frames at a belief's stamp"
+    for t, b in matched:
+        assert t.header.frame_id == "panda_link0"
+        v = t.transform.translation
+        assert (v.x, v.y, v.z) == tuple(b.state[11:14])
+    stamps = [t.header.stamp.sec + t.header.stamp.nanosec * 1e-9 for t, _ in matched]
+    rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+    assert 27.0 < rate < 33.0, f"believed handle frames at {rate:.1f} a second of sim time"
+    rcl.destroy_subscription(beliefs.sub)
+    rcl.destroy_subscription(tf.sub)
 
 
 def test_the_symbolic_state_has_the_models_preconditions(rcl, nodes):

@@ -2,6 +2,7 @@
 services, actions and parameters a franka_ros2 user would use, and how bad input is refused."""
 
 import copy
+import json
 import math
 import subprocess
 import tempfile
@@ -23,6 +24,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
+
+import yaml
 
 from conftest import OTHER_DOMAIN, ROOT, Sim, python, wait_for
 
@@ -68,6 +72,9 @@ def test_graph_has_the_node_and_every_name_with_its_type(rcl, sim):
         "/robot_description": "std_msgs/msg/String",
         "/reskill/perception/handle_pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
         "/reskill/sim/world_state": "reskill_msgs/msg/WorldState",
+        "/joint_states": "sensor_msgs/msg/JointState",
+        "/tf": "tf2_msgs/msg/TFMessage",
+        "/tf_static": "tf2_msgs/msg/TFMessage",
     }
 
     def topics():
@@ -336,6 +343,151 @@ def test_world_state_and_perception_decode(rcl, sim):
     assert abs(h.pose.covariance[0] - 0.02 ** 2) < 1e-12
     assert math.dist((h.pose.pose.position.x, h.pose.pose.position.y, h.pose.pose.position.z),
                      tuple(w.state[11:14])) < 0.15
+
+
+def rotate(q, v):
+    """The vector v rotated by the unit quaternion q = (x, y, z, w)."""
+    x, y, z, w = q
+    tx, ty, tz = 2 * (y * v[2] - z * v[1]), 2 * (z * v[0] - x * v[2]), 2 * (x * v[1] - y * v[0])
+    return (v[0] + w * tx + y * tz - z * ty, v[1] + w * ty + z * tx - x * tz,
+            v[2] + w * tz + x * ty - y * tx)
+
+
+def multiply(a, b):
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+
+
+def compose(edges, base, tip):
+    """The pose (position, quaternion) of `tip` in `base` through the TF edges {child: msg}."""
+    position, rotation = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
+    frame = tip
+    while frame != base:
+        assert frame in edges, f"no transform to {frame} on the way to {base}"
+        t = edges[frame].transform
+        q = (t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w)
+        moved = rotate(q, position)
+        position = (moved[0] + t.translation.x, moved[1] + t.translation.y,
+                    moved[2] + t.translation.z)
+        rotation = multiply(q, rotation)
+        frame = edges[frame].header.frame_id
+    return position, rotation
+
+
+def key(stamp):
+    return (stamp.sec, stamp.nanosec)
+
+
+def test_the_tf_tree_gives_the_current_pose_the_merged_joint_states_and_the_door(rcl, sim):
+    """As a Panda's bring-up gives them: /tf_static and /tf composed along the URDF equal the
+    current pose at 100 instants while the arm moves, /joint_states merges the arm's and the
+    fingers' joints at 30 Hz of their stamps, and the door's frames carry the handle."""
+    tf = Inbox(rcl, TFMessage, "/tf")
+    static = Inbox(rcl, TFMessage, "/tf_static", LATCHED)
+    pose = Inbox(rcl, PoseStamped, "/franka_robot_state_broadcaster/current_pose",
+                 QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE))
+    truth = Inbox(rcl, WorldState, "/reskill/sim/world_state",
+                  QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE))
+    merged = Inbox(rcl, JointState, "/joint_states")
+    pub = rcl.create_publisher(PoseStamped,
+                               "/cartesian_impedance_example_controller/equilibrium_pose", RELIABLE)
+    wait_for(lambda: pub.get_subscription_count() > 0 and static.msgs,
+             what="the sim's subscription and /tf_static", spin=rcl)
+    start = latest_pose(rcl, pose)
+    t0 = time.monotonic()
+    while time.monotonic() < t0 + 5.0:  # a 3 cm circle in 2.5 s, twice
+        phase = 2 * math.pi * (time.monotonic() - t0) / 2.5
+        target = PoseStamped()
+        target.header.frame_id = "panda_link0"
+        target.pose = copy.deepcopy(start)
+        target.pose.position.y += 0.03 * math.sin(phase)
+        target.pose.position.z += 0.03 * (math.cos(phase) - 1)
+        pub.publish(target)
+        rclpy.spin_once(rcl, timeout_sec=0.02)
+    rcl.destroy_publisher(pub)
+
+    fixed = {t.child_frame_id: t for m in static.msgs for t in m.transforms}
+    assert {c: t.header.frame_id for c, t in fixed.items()} == {
+        "panda_link8": "panda_link7", "panda_hand": "panda_link8",
+        "panda_hand_tcp": "panda_hand"}
+    poses = {key(m.header.stamp): m.pose for m in pose.msgs}
+    arm = [m for m in tf.msgs if any(t.child_frame_id == "panda_link1" for t in m.transforms)]
+    matched = [m for m in arm if key(m.transforms[0].header.stamp) in poses]
+    assert len(matched) >= 100, f"{len(matched)} /tf instants with a current pose"
+    tcp_path = []
+    for m in matched[-100:]:
+        edges = dict(fixed, **{t.child_frame_id: t for t in m.transforms})
+        position, rotation = compose(edges, "panda_link0", "panda_hand_tcp")
+        p = poses[key(m.transforms[0].header.stamp)]
+        assert math.dist(position, (p.position.x, p.position.y, p.position.z)) < 0.001
+        o = p.orientation
+        dot = abs(sum(a * b for a, b in zip(rotation, (o.x, o.y, o.z, o.w))))
+        assert 2 * math.acos(min(1.0, dot)) < 0.01
+        tcp_path.append(position)
+    spread = max(math.dist(a, b) for a in tcp_path for b in tcp_path)
+    assert spread > 0.02, f"the arm moved {spread * 1000:.1f} mm over the sampled instants"
+
+    names = [f"panda_joint{i}" for i in range(1, 8)] + ["panda_finger_joint1",
+                                                          "panda_finger_joint2"]
+    assert merged.msgs and all(list(m.name) == names and len(m.position) == 9
+                               for m in merged.msgs)
+    span = stamp_s(merged.msgs[-1].header.stamp) - stamp_s(merged.msgs[0].header.stamp)
+    rate = (len(merged.msgs) - 1) / span
+    assert len(merged.msgs) > 100 and 29.0 < rate < 31.0, f"{len(merged.msgs)} at {rate:.1f} Hz"
+
+    lever = next(h for h in yaml.safe_load((ROOT / "config" / "scene.yaml").read_text())["handles"]
+                 if h["name"] == "lever1")
+    grasp = (-lever["grasp_offset"], 0.0, -lever["standoff"])
+    states = {key(w.header.stamp): w.state for w in truth.msgs}
+    doors = [m for m in tf.msgs if key(m.transforms[-1].header.stamp) in states]
+    assert doors, "door frames at the instants of the ground truth"
+    for m in doors[-20:]:
+        edges = {t.child_frame_id: t for t in m.transforms}
+        assert {c: edges[c].header.frame_id for c in ("door", "door_panel", "door_handle")} == {
+            "door": "panda_link0", "door_panel": "door", "door_handle": "door_panel"}
+        position, rotation = compose(edges, "panda_link0", "door_handle")
+        moved = rotate(rotation, grasp)
+        handle = tuple(a + b for a, b in zip(position, moved))
+        assert math.dist(handle, states[key(m.transforms[-1].header.stamp)][11:14]) < 0.001
+
+
+SWITCHED_OFF = """
+import json, time, rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from tf2_msgs.msg import TFMessage
+rclpy.init()
+n = rclpy.create_node("frames_peer")
+children = set()
+n.create_subscription(TFMessage, "/tf", lambda m: children.update(
+    t.child_frame_id for t in m.transforms), 100)
+end = time.monotonic() + 20
+while time.monotonic() < end and "door_handle" not in children:
+    rclpy.spin_once(n, timeout_sec=0.05)
+end = time.monotonic() + 1
+while time.monotonic() < end:
+    rclpy.spin_once(n, timeout_sec=0.05)
+topics = dict(n.get_topic_names_and_types())
+print(json.dumps({"children": sorted(children), "topics": sorted(topics)}), flush=True)
+"""
+
+
+def test_the_bring_up_publishers_switch_off_and_leave_the_door(ros_domain):
+    """With robot_state_publisher:=false (where franka_bringup's own run) the sim publishes
+    neither /joint_states nor the arm's frames, and still the door's."""
+    domain = ros_domain + OTHER_DOMAIN
+    s = Sim(domain, "--params", str(ROOT / "config" / "sim.yaml"),
+            "--ros-args", "-p", "robot_state_publisher:=false")
+    try:
+        peer = python(SWITCHED_OFF, domain)
+        out, err = peer.communicate(timeout=40)
+        seen = json.loads(out)
+        assert seen["children"] == ["door", "door_handle", "door_panel"], seen
+        assert "/joint_states" not in seen["topics"] and "/tf_static" not in seen["topics"]
+        assert "/franka/joint_states" in seen["topics"], seen
+    finally:
+        assert s.stop() == 0
 
 
 def test_a_malformed_params_file_is_refused_naming_it(ros_domain, tmp_path):

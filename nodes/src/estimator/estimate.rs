@@ -393,6 +393,12 @@ pub fn declared() -> Vec<Declared> {
         params::ros_name("handle_pose_topic", "/reskill/perception/handle_pose"),
         params::ros_name("skill_events_topic", "/reskill/skill_events"),
         params::ros_name("belief_topic", "/reskill/belief"),
+        params::ros_name("tf_topic", "/tf"),
+        Declared {
+            name: "view_rate",
+            default: Double(30.0),
+            check: params::positive,
+        },
     ]
 }
 

@@ -24,12 +24,16 @@
 //! door's behaviour, with the scene's door model); with `door_state_topic` set (a hinge encoder
 //! and a handle tracker; in the sim, its ground truth `/reskill/sim/world_state` can stand in)
 //! they come from it.
+//!
+//! For a viewer, the believed handle as a frame on `/tf` ([`frames::believed_handle`]), at
+//! `view_rate` per second of the beliefs' stamps.
 
 pub mod door;
 mod estimate;
 
 pub use estimate::*;
 
+use crate::frames::{self, Throttle};
 use crate::ros;
 use crate::ros::model_watch::{advertise, read_at_start, subscribe};
 use crate::ros::params::{Get, Values};
@@ -38,6 +42,7 @@ use reskill_msgs::builtin_interfaces::Time;
 use reskill_msgs::geometry_msgs::{PoseStamped, PoseWithCovarianceStamped};
 use reskill_msgs::reskill_msgs::{Belief, SkillEvent, WorldState};
 use reskill_msgs::sensor_msgs::JointState;
+use reskill_msgs::tf2_msgs::TFMessage;
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Node, Publisher, Subscription};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -55,6 +60,8 @@ pub struct EstimatorNode {
     skill_events: Subscription<SkillEvent>,
     door_state: Option<Subscription<WorldState>>,
     belief: Publisher<Belief>,
+    tf: Publisher<TFMessage>,
+    view: Throttle,
     /// The inputs refused so far, each logged the first time: a stream of bad input does not
     /// flood rosout.
     refused: std::collections::BTreeSet<&'static str>,
@@ -106,6 +113,12 @@ impl EstimatorNode {
             )?),
         };
         let belief = advertise(&mut node, &s("belief_topic"), Belief::type_name(), qos)?;
+        let tf = advertise(
+            &mut node,
+            &s("tf_topic"),
+            TFMessage::type_name(),
+            ros::reliable(100),
+        )?;
         ros::spin(&mut node)?;
         let me = EstimatorNode {
             node,
@@ -117,6 +130,8 @@ impl EstimatorNode {
             skill_events,
             door_state,
             belief,
+            tf,
+            view: Throttle::new(values.double("view_rate")),
             refused: Default::default(),
         };
         me.log(
@@ -196,8 +211,13 @@ impl EstimatorNode {
         !inputs.is_empty()
     }
 
-    fn publish(&self, beliefs: Vec<Belief>) {
+    fn publish(&mut self, beliefs: Vec<Belief>) {
         for b in beliefs {
+            if self.view.due(b.header.stamp.to_nanos()) {
+                let _ = self.tf.publish(TFMessage {
+                    transforms: vec![frames::believed_handle(&b)],
+                });
+            }
             let _ = self.belief.publish(b);
         }
     }

@@ -8,8 +8,10 @@ mod state;
 
 pub use state::{ArmState, truth};
 
+use crate::frames::{self, RobotFrames, Throttle};
 use crate::ros;
 use crate::ros::action::Goals;
+use crate::ros::model_watch::advertise;
 use crate::ros::params::{self, Declared, Get, Values};
 use crate::ros::pose::{to_pose, unit};
 use anyhow::Context as _;
@@ -31,6 +33,7 @@ use reskill_msgs::rosgraph_msgs::Clock;
 use reskill_msgs::sensor_msgs::JointState;
 use reskill_msgs::std_msgs::{Header, StringMsg};
 use reskill_msgs::std_srvs::{Trigger, TriggerResponse};
+use reskill_msgs::tf2_msgs::TFMessage;
 use reskill_msgs::{RosService, RosType};
 use ros2_client::action::{GoalId, GoalInfo, GoalStatusEnum};
 use ros2_client::ros2::LogLevel;
@@ -121,6 +124,19 @@ pub fn declared() -> Vec<Declared> {
         ),
         params::ros_name("gripper_namespace", "/franka_gripper"),
         params::ros_name("robot_description_topic", "/robot_description"),
+        Declared {
+            name: "robot_state_publisher",
+            default: ParameterValue::Boolean(true),
+            check: params::any,
+        },
+        Declared {
+            name: "state_publish_rate",
+            default: Double(30.0),
+            check: params::positive,
+        },
+        params::ros_name("merged_joint_states_topic", "/joint_states"),
+        params::ros_name("tf_topic", "/tf"),
+        params::ros_name("tf_static_topic", "/tf_static"),
         params::ros_name("handle_pose_topic", "/reskill/perception/handle_pose"),
         params::ros_name("world_state_topic", "/reskill/sim/world_state"),
         params::ros_name("reset_service", "/reskill/sim/reset"),
@@ -184,6 +200,13 @@ pub struct SimNode {
     handle_pose: Publisher<PoseWithCovarianceStamped>,
     world_state: Publisher<WorldState>,
     _robot_description: Publisher<StringMsg>,
+    /// franka_bringup's joint_state_publisher and robot_state_publisher, unless switched off
+    /// (`robot_state_publisher: false`, where the real ones run).
+    robot_state: Option<(RobotFrames, Publisher<JointState>)>,
+    tf: Publisher<TFMessage>,
+    _tf_static: Option<Publisher<TFMessage>>,
+    /// When the next merged state and frames are due.
+    view: Throttle,
     equilibrium: Subscription<PoseStamped>,
     reset: Server<ResetEpisodeRequest, ResetEpisodeResponse>,
     stop: Server<<Trigger as RosService>::Request, TriggerResponse>,
@@ -265,6 +288,30 @@ impl SimNode {
             .create_topic(&rd_name, rd_ty, &ros::latched())
             .map_err(|e| anyhow::anyhow!("robot description: {e:?}"))?;
         let robot_description = publisher(&mut node, &rd, Some(ros::latched()))?;
+        // The URDF names the links panda_*; franka_ros2 prefixes them with arm_id.
+        let urdf = PANDA_URDF.replace("\"panda_", &format!("\"{arm}_"));
+        let tf_topic = |node: &mut Node, n: &str, qos| {
+            advertise::<TFMessage>(node, &values.string(n), TFMessage::type_name(), qos)
+        };
+        let tf = tf_topic(&mut node, "tf_topic", ros::reliable(100))?;
+        let (robot_state, tf_static) = if values.boolean("robot_state_publisher") {
+            let frames = RobotFrames::from_urdf(&urdf).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let merged = topic(
+                &mut node,
+                "merged_joint_states_topic",
+                JointState::type_name(),
+            )?;
+            let merged = publisher(&mut node, &merged, None)?;
+            let tf_static = tf_topic(&mut node, "tf_static_topic", ros::latched())?;
+            tf_static
+                .publish(TFMessage {
+                    transforms: frames.fixed(ros::stamp(0)),
+                })
+                .map_err(|e| anyhow::anyhow!("tf_static: {e:?}"))?;
+            (Some((frames, merged)), Some(tf_static))
+        } else {
+            (None, None)
+        };
         let eq = topic(
             &mut node,
             "equilibrium_pose_topic",
@@ -295,8 +342,6 @@ impl SimNode {
         let moves = Goals::new(&mut node, &format!("{ns}/move"))?;
         let homing = Goals::new(&mut node, &format!("{ns}/homing"))?;
         ros::spin(&mut node)?;
-        // The URDF names the links panda_*; franka_ros2 prefixes them with arm_id.
-        let urdf = PANDA_URDF.replace("\"panda_", &format!("\"{arm}_"));
         robot_description
             .publish(StringMsg { data: urdf })
             .map_err(|e| anyhow::anyhow!("robot description: {e:?}"))?;
@@ -321,6 +366,10 @@ impl SimNode {
             handle_pose,
             world_state,
             _robot_description: robot_description,
+            robot_state,
+            tf,
+            _tf_static: tf_static,
+            view: Throttle::new(values.double("state_publish_rate")),
             equilibrium,
             reset,
             stop,
@@ -486,6 +535,9 @@ impl SimNode {
     fn publish_state(&mut self) {
         let header = self.header();
         let arm = ArmState::of(&self.sim, &self.joint_names, &self.finger_names, &header);
+        if self.view.due(self.now_ns()) {
+            self.publish_view(&arm, header.stamp);
+        }
         let _ = self.joint_states.publish(arm.joints);
         let _ = self.gripper_states.publish(arm.fingers);
         let _ = self.current_pose.publish(arm.tcp);
@@ -497,6 +549,26 @@ impl SimNode {
         let _ = self.clock.publish(Clock {
             clock: ros::stamp(self.now_ns()),
         });
+    }
+
+    /// What a viewer draws: the merged joint states with the arm's frames (when this node stands
+    /// in for the bring-up's state publishers) and the door's frames.
+    fn publish_view(&self, arm: &ArmState, stamp: Time) {
+        let mut transforms = Vec::new();
+        if let Some((frames, merged)) = &self.robot_state {
+            let state = frames::merge_joint_states(&arm.joints, &arm.fingers);
+            transforms = frames.moving(&state);
+            let _ = merged.publish(state);
+        }
+        let (panel, handle) = self.sim.door_poses();
+        transforms.extend(frames::door(
+            &self.frame_id,
+            stamp,
+            &self.sim.door_frame(),
+            &panel,
+            &handle,
+        ));
+        let _ = self.tf.publish(TFMessage { transforms });
     }
 
     fn truth(&self, header: Header) -> WorldState {

@@ -20,6 +20,7 @@ pub struct Door {
     pub multibody: MultibodyJointHandle,
     hinge_link: usize,
     handle_link: usize,
+    pub panel_body: RigidBodyHandle,
     pub handle_body: RigidBodyHandle,
     pub handle_collider: ColliderHandle,
     /// The grasp point in the handle body's frame.
@@ -159,6 +160,7 @@ impl Door {
             multibody,
             hinge_link,
             handle_link,
+            panel_body: panel,
             handle_body,
             handle_collider,
             grasp_local: v(-handle.grasp_offset, 0.0, -handle.standoff),

@@ -302,6 +302,13 @@ impl Sim {
         self.placement.frame()
     }
 
+    /// The door panel's and the handle's poses as they are now (their bodies' origins: the
+    /// panel's at the shut door's frame, the handle's at its hub), for a viewer.
+    pub fn door_poses(&self) -> (Isometry3<f64>, Isometry3<f64>) {
+        let pose = |b: RigidBodyHandle| pose_to_f64(self.physics.bodies[b].position());
+        (pose(self.door.panel_body), pose(self.door.handle_body))
+    }
+
     /// Distance travelled by the TCP since the start (m): the task's cost.
     pub fn path_length(&self) -> f64 {
         self.path_length

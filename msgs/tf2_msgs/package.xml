@@ -1,0 +1,26 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>tf2_msgs</name>
+  <version>0.1.0</version>
+  <description>
+    Stand-in for ROS 2's tf2_msgs, TFMessage only (the type of /tf and /tf_static), with Jazzy's
+    definition unchanged, for machines where the real package is absent (it is not among the
+    ROS 2 wheels on PyPI). Where ROS 2's tf2_msgs is installed, it replaces this package.
+  </description>
+  <maintainer email="maintainers@users.noreply.reskill.example">reskill maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <buildtool_depend>ament_cmake</buildtool_depend>
+  <buildtool_depend>rosidl_default_generators</buildtool_depend>
+
+  <depend>geometry_msgs</depend>
+
+  <exec_depend>rosidl_default_runtime</exec_depend>
+
+  <member_of_group>rosidl_interface_packages</member_of_group>
+
+  <export>
+    <build_type>ament_cmake</build_type>
+  </export>
+</package>
