@@ -191,9 +191,12 @@ def test_a_dry_run_plans_the_skills_and_the_recovery_and_sends_the_arm_nothing(
         target.header.frame_id = "panda_link0"
         target.pose.position.x += 0.1
         target.pose.position.z -= 0.15
-        for _ in range(100):
+        goal = (target.pose.position.x, target.pose.position.y, target.pose.position.z)
+
+        def arrived():  # the poses sent before the sim matched the publisher are lost
             move.publish(target)
-            c.pause(0.02)
+            return math.dist(goal, world[-1].state[8:11]) < 0.01
+        c.spin(arrived, 20, "the arm moved off by the peer")
         c.node.destroy_publisher(move)
         c.pause(0.5)
         sent.clear()
