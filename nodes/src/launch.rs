@@ -344,9 +344,11 @@ where
     A::Goal: Clone,
 {
     let name = client.name().to_string();
-    // A goal sent before discovery matched the server is lost: send again each second. A busy
+    // A goal sent before discovery matched the server is lost: send again every 5 s. A busy
     // server (loading a model) may answer an earlier one late, and refuse the later ones as one
-    // under way: the goal is whichever it accepted.
+    // under way: the goal is whichever it accepted. (ros2-client's receive_goal_response drops
+    // the replies to other requests it reads, so each resend risks losing the acceptance of an
+    // earlier one: resends are kept rare.)
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut sent = Vec::new();
     let mut refused = 0;
@@ -362,7 +364,7 @@ where
                 .map_err(|e| anyhow::anyhow!("{name}: {e:?}"))?,
         );
         let since = Instant::now();
-        while since.elapsed() < Duration::from_secs(1) {
+        while since.elapsed() < Duration::from_secs(5) {
             for (req, id) in &sent {
                 match client.receive_goal_response(*req) {
                     Ok(Some(r)) if r.accepted => break 'sent *id,
