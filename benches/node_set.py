@@ -3,10 +3,11 @@ episodes (README; the latencies are nodes/examples/node_set_bench.rs, from a Rus
 an rclpy peer cannot keep up with 1 kHz beliefs). Run after `cargo build --release` and
 `source target/ros/env.sh`:
 
-    python benches/node_set.py MODEL.json [--episodes 3]
+    python benches/node_set.py MODEL.json [--episodes 3] [--no-view]
 
 It starts `reskill launch --model MODEL` on ROS domain 176 (DDS on loopback), lets the set idle
-20 s, then runs learned episodes at sigma 2 cm through /reskill/execute_task."""
+20 s, then runs learned episodes at sigma 2 cm through /reskill/execute_task. `--no-view` runs
+the set with nothing published for a viewer (benches/no-view.yaml), for the view's cost."""
 
 import argparse
 import os
@@ -76,9 +77,9 @@ def cpu_shares(kids, work, what):
     print(f"  the whole set: CPU {total:.1f} % of a core (of 200 %)")
 
 
-def at_real_time(model, seconds=20.0, episodes=3):
-    """RSS and CPU per node at real_time_factor 1: idle, then running open-loop episodes."""
-    p = launch(model)
+def at_real_time(model, seconds=20.0, episodes=3, extra=()):
+    """RSS and CPU per node at real_time_factor 1: idle, then running learned episodes."""
+    p = launch(model, *extra)
     time.sleep(5.0)
     kids = children(p.pid)
     cpu_shares(kids, lambda: time.sleep(seconds), "idle at real_time_factor 1 (no goal)")
@@ -105,5 +106,7 @@ if __name__ == "__main__":
     a = argparse.ArgumentParser()
     a.add_argument("model")
     a.add_argument("--episodes", type=int, default=3)
+    a.add_argument("--no-view", action="store_true")
     args = a.parse_args()
-    at_real_time(args.model, episodes=args.episodes)
+    extra = ("--params", str(ROOT / "benches" / "no-view.yaml")) if args.no_view else ()
+    at_real_time(args.model, episodes=args.episodes, extra=extra)

@@ -27,7 +27,8 @@ reskill_state_estimator:
     skill_events_topic: /reskill/skill_events   # skill ends are robot actions (protocol mode)
     belief_topic: /reskill/belief
     tf_topic: /tf                  # the believed handle frame (believed_handle), for a viewer ...
-    view_rate: 30.0                # ... at most this often per second of the beliefs' stamps
+    markers_topic: /reskill/markers/belief  # ... and its covariance ellipsoid (2 sigma) ...
+    view_rate: 30.0                # ... at most this often per second of the beliefs' stamps (0: never)
 
 reskill_precondition_monitor:
   ros__parameters:
@@ -35,6 +36,8 @@ reskill_precondition_monitor:
     model_topic: /reskill/model
     belief_topic: /reskill/belief
     symbolic_state_topic: /reskill/symbolic_state
+    markers_topic: /reskill/markers/preconditions  # each precondition's probability as text above the hand ...
+    view_rate: 30.0                # ... at most this often per second of the beliefs' stamps (0: never)
 
 reskill_failure_classifier:
   ros__parameters:
@@ -43,6 +46,8 @@ reskill_failure_classifier:
     symbolic_state_topic: /reskill/symbolic_state
     failure_mode_topic: /reskill/failure_mode
     classify_service: /reskill/classify_failure
+    markers_topic: /reskill/markers/failure_mode  # the failure mode as text, under the monitor's ...
+    view_rate: 30.0                # ... at most this often per second of the states' stamps (0: never)
 
 reskill_skill_executor:
   ros__parameters:
@@ -81,6 +86,7 @@ reskill_skill_executor:
     min_gripper_rate: 10.0         # Hz of robot time it needs of the gripper's joint states
     dry_run: false                 # plan goals, publish their paths, send the arm nothing
     planned_path_topic: /reskill/planned_path   # the dry run's paths (nav_msgs/Path)
+    markers_topic: /reskill/markers/waypoints   # each skill's path and waypoints before it runs, for a viewer
 
 reskill_recovery_trainer:
   ros__parameters:
@@ -89,5 +95,6 @@ reskill_recovery_trainer:
     skills: ""
     action: /reskill/train_recoveries
     load_model_service: /reskill/load_model
+    draw_graph_service: /reskill/draw_skill_graph   # a model's skill graph, SVG or DOT
     model_topic: /reskill/model
     progress_topic: /reskill/training_progress

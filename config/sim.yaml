@@ -20,10 +20,12 @@ reskill_sim:
     robot_state_publisher: true  # publish /joint_states (arm and fingers merged), /tf and /tf_static
                                  # as franka_bringup's joint_state_publisher and robot_state_publisher
                                  # do; false where those run. The door's frames are on /tf either way
-    state_publish_rate: 30.0     # merged joint states and frames per second of sim time (franka_bringup: 30)
+    state_publish_rate: 30.0     # merged joint states and frames per second of sim time (franka_bringup: 30);
+                                 # 0: none (no viewer)
     merged_joint_states_topic: /joint_states
     tf_topic: /tf
     tf_static_topic: /tf_static
+    door_markers_topic: /reskill/markers/door  # the door's solids in its frames (latched), for a viewer
     handle_pose_topic: /reskill/perception/handle_pose
     world_state_topic: /reskill/sim/world_state
     reset_service: /reskill/sim/reset

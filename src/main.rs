@@ -48,6 +48,13 @@ enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<std::ffi::OsString>,
     },
+    /// Serve what a viewer draws (robot, frames, markers) to the Foxglove app over a WebSocket,
+    /// for a browser with no ROS. `reskill view --help` lists its options (it runs reskill_view).
+    #[command(disable_help_flag = true)]
+    View {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
     /// Publish a rosbag2-format MCAP bag over DDS, with /clock and the recorded QoS. `reskill
     /// play --help` lists its options (it runs reskill_play, built beside reskill).
     #[command(disable_help_flag = true)]
@@ -237,6 +244,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Launch { args } => return ros_command("reskill_launch", args),
         Command::Record { args } => return ros_command("reskill_record", args),
+        Command::View { args } => return ros_command("reskill_view", args),
         Command::Play { args } => return ros_command("reskill_play", args),
         Command::Replay { args } => return ros_command("reskill_replay", args),
         Command::Train {

@@ -18,6 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/ResetEpisode.srv"
   "srv/ClassifyFailure.srv"
   "srv/LoadModel.srv"
+  "srv/DrawSkillGraph.srv"
   "action/ExecuteTask.action"
   "action/TrainRecoveries.action"
   DEPENDENCIES std_msgs action_msgs

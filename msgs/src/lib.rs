@@ -27,6 +27,7 @@ pub mod sensor_msgs;
 pub mod std_msgs;
 pub mod std_srvs;
 pub mod tf2_msgs;
+pub mod visualization_msgs;
 
 /// A message type and its ROS name `PACKAGE/msg/NAME`.
 pub trait RosType {

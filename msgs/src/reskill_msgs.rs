@@ -222,6 +222,29 @@ impl crate::RosService for LoadModel {
     const NAME: &'static str = "LoadModel";
 }
 
+/// reskill_msgs/srv/DrawSkillGraph: a model's skill graph as a picture, SVG or DOT.
+pub struct DrawSkillGraph;
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DrawSkillGraphRequest {
+    pub model: String,
+    pub format: String,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DrawSkillGraphResponse {
+    pub success: bool,
+    pub message: String,
+    pub graph: String,
+}
+
+impl crate::RosService for DrawSkillGraph {
+    type Request = DrawSkillGraphRequest;
+    type Response = DrawSkillGraphResponse;
+    const PACKAGE: &'static str = "reskill_msgs";
+    const NAME: &'static str = "DrawSkillGraph";
+}
+
 /// reskill_msgs/action/ExecuteTask: open the door with a strategy.
 pub struct ExecuteTask;
 
@@ -310,6 +333,8 @@ crate::parts!(
     ClassifyFailureResponse,
     LoadModelRequest,
     LoadModelResponse,
+    DrawSkillGraphRequest,
+    DrawSkillGraphResponse,
     ExecuteTaskGoal,
     ExecuteTaskResult,
     ExecuteTaskFeedback,

@@ -1,4 +1,4 @@
-//! sensor_msgs: joint states.
+//! sensor_msgs: joint states, and the compressed image a marker's texture field holds.
 
 use serde::{Deserialize, Serialize};
 
@@ -14,4 +14,12 @@ pub struct JointState {
     pub effort: Vec<f64>,
 }
 
-crate::messages!("sensor_msgs": JointState = "JointState");
+/// An encoded image (`format` "png", "jpeg"); markers carry an empty one.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    pub data: Vec<u8>,
+}
+
+crate::messages!("sensor_msgs": JointState = "JointState", CompressedImage = "CompressedImage");

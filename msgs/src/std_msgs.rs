@@ -1,4 +1,4 @@
-//! std_msgs: the header of stamped messages, and `String`.
+//! std_msgs: the header of stamped messages, `String` and a marker's colour.
 
 use serde::{Deserialize, Serialize};
 
@@ -26,4 +26,13 @@ pub struct StringMsg {
     pub data: String,
 }
 
-crate::messages!("std_msgs": Header = "Header", StringMsg = "String");
+/// A colour, each channel in [0, 1]; `a` = 1 is opaque.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ColorRGBA {
+    pub r: f32,
+    pub g: f32,
+    pub b: f32,
+    pub a: f32,
+}
+
+crate::messages!("std_msgs": Header = "Header", StringMsg = "String", ColorRGBA = "ColorRGBA");

@@ -10,7 +10,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use reskill_msgs::builtin_interfaces::Time;
+use reskill_msgs::builtin_interfaces::{Duration, Time};
 use reskill_msgs::franka_msgs::{Grasp, GraspEpsilon, Homing, Move};
 use reskill_msgs::geometry_msgs::{
     Point, Pose, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion, Transform,
@@ -18,14 +18,15 @@ use reskill_msgs::geometry_msgs::{
 };
 use reskill_msgs::nav_msgs::Path as NavPath;
 use reskill_msgs::reskill_msgs::{
-    Belief, ClassifyFailure, ExecuteTask, FailureMode, LoadModel, ModelInfo, ResetEpisode,
-    SkillEvent, SymbolicState, TrainRecoveries, TrainingProgress, WorldState,
+    Belief, ClassifyFailure, DrawSkillGraph, ExecuteTask, FailureMode, LoadModel, ModelInfo,
+    ResetEpisode, SkillEvent, SymbolicState, TrainRecoveries, TrainingProgress, WorldState,
 };
 use reskill_msgs::rosgraph_msgs::Clock;
-use reskill_msgs::sensor_msgs::JointState;
-use reskill_msgs::std_msgs::{Header, StringMsg};
+use reskill_msgs::sensor_msgs::{CompressedImage, JointState};
+use reskill_msgs::std_msgs::{ColorRGBA, Header, StringMsg};
 use reskill_msgs::std_srvs::Trigger;
 use reskill_msgs::tf2_msgs::TFMessage;
+use reskill_msgs::visualization_msgs::{Marker, MarkerArray, MeshFile, UVCoordinate};
 use reskill_msgs::{RosAction, RosService, RosType};
 use serde::de::DeserializeOwned;
 use serde_reflection::{ContainerFormat, Format, Registry, Tracer, TracerConfig};
@@ -251,6 +252,13 @@ fn rust_types() -> (Vec<Interface>, Registry, BTreeMap<String, String>) {
     .msg::<Transform>()
     .msg::<TransformStamped>()
     .msg::<TFMessage>()
+    .msg::<Duration>()
+    .msg::<ColorRGBA>()
+    .msg::<CompressedImage>()
+    .msg::<UVCoordinate>()
+    .msg::<MeshFile>()
+    .msg::<Marker>()
+    .msg::<MarkerArray>()
     .msg::<NavPath>()
     .msg::<JointState>()
     .msg::<Clock>()
@@ -269,6 +277,7 @@ fn rust_types() -> (Vec<Interface>, Registry, BTreeMap<String, String>) {
     .msg::<ModelInfo>()
     .srv::<ClassifyFailure>()
     .srv::<LoadModel>()
+    .srv::<DrawSkillGraph>()
     .action::<ExecuteTask>()
     .action::<TrainRecoveries>();
     let registry = types

@@ -2,8 +2,11 @@
 //! the model's failure-mode GMM. On every symbolic state judged a failure it publishes
 //! `/reskill/failure_mode` for the state judged (the symbolic state carries it, so the mode is
 //! that of exactly the state the monitor judged); `/reskill/classify_failure` answers for any
-//! state. It follows `/reskill/model` (see [`ModelWatch`]).
+//! state. It follows `/reskill/model` (see [`ModelWatch`]). For a viewer, the mode as text
+//! above the hand, under the monitor's lines, gone when the state is no failure
+//! ([`markers::failure_mode`]).
 
+use crate::markers::{self, Markers};
 use crate::monitor::{finite_state, judge};
 use crate::ros;
 use crate::ros::model_watch::{advertise, subscribe};
@@ -86,6 +89,9 @@ pub fn declared() -> Vec<Declared> {
         params::ros_name("failure_mode_topic", "/reskill/failure_mode"),
         params::ros_name("classify_service", "/reskill/classify_failure"),
     ]
+    .into_iter()
+    .chain(Markers::declared("/reskill/markers/failure_mode"))
+    .collect()
 }
 
 type ClassifyServer = Server<ClassifyFailureRequest, ClassifyFailureResponse>;
@@ -95,6 +101,9 @@ pub struct ClassifierNode {
     symbolic: Subscription<SymbolicState>,
     modes: Publisher<FailureMode>,
     server: ClassifyServer,
+    markers: Markers,
+    /// A failure mode is drawn, to be taken away when the state is no failure.
+    drawn: bool,
     said_refused: bool,
 }
 
@@ -124,12 +133,15 @@ impl ClassifierNode {
                 ros::reliable(10),
             )
             .map_err(|e| anyhow::anyhow!("classify service: {e:?}"))?;
+        let markers = Markers::new(&mut shell.node, &values)?;
         ros::spin(&mut shell.node)?;
         let me = ClassifierNode {
             shell,
             symbolic,
             modes,
             server,
+            markers,
+            drawn: false,
             said_refused: false,
         };
         me.shell.say_model(
@@ -167,6 +179,9 @@ impl ClassifierNode {
                 any = true;
                 if s.failure {
                     self.publish(s);
+                } else if self.drawn {
+                    self.drawn = false;
+                    self.markers.publish(markers::no_failure_mode(&s.header));
                 }
             }
             if !any {
@@ -208,7 +223,12 @@ impl ClassifierNode {
         let s = &model.model.state;
         match classify(&s.failure_modes, &s.chain, &judged.state) {
             Ok(c) => {
+                let lines = judged.names.len() + 1;
                 let msg = failure_mode(c, judged.header, judged.state, &model.info.sha256);
+                if self.markers.due(msg.header.stamp) {
+                    self.drawn = true;
+                    self.markers.publish(markers::failure_mode(&msg, lines));
+                }
                 let _ = self.modes.publish(msg);
                 self.said_refused = false;
             }

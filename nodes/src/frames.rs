@@ -191,14 +191,16 @@ pub fn transform(
 /// (sim time when the sim runs faster than real time), as franka_bringup's joint_state_publisher
 /// merges at 30 Hz.
 pub struct Throttle {
-    period_ns: i64,
+    /// None: never (a rate of 0, no viewer).
+    period_ns: Option<i64>,
     next_ns: Option<i64>,
 }
 
 impl Throttle {
+    /// At most `rate` a second; 0: never.
     pub fn new(rate: f64) -> Self {
         Throttle {
-            period_ns: (1e9 / rate).round() as i64,
+            period_ns: (rate > 0.0).then(|| (1e9 / rate).round() as i64),
             next_ns: None,
         }
     }
@@ -207,7 +209,9 @@ impl Throttle {
     /// the period of the stamps; a clock that jumps (back to a new episode, or ahead) starts the
     /// schedule again.
     pub fn due(&mut self, now_ns: i64) -> bool {
-        let period = self.period_ns;
+        let Some(period) = self.period_ns else {
+            return false;
+        };
         match self.next_ns {
             Some(next) if now_ns < next && now_ns > next - 2 * period => false,
             Some(next) if now_ns >= next && now_ns < next + period => {
@@ -335,6 +339,9 @@ mod tests {
         assert_eq!(due, 300);
         assert!(merged.due(5 * ms), "a clock gone back starts again");
         assert!(!merged.due(6 * ms));
+        // A rate of 0: no viewer, nothing due.
+        let mut off = Throttle::new(0.0);
+        assert!((0..1000).all(|t| !off.due(t * 10 * ms)));
     }
 
     #[test]

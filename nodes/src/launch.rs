@@ -346,9 +346,9 @@ where
     let name = client.name().to_string();
     // A goal sent before discovery matched the server is lost: send again every 5 s. A busy
     // server (loading a model) may answer an earlier one late, and refuse the later ones as one
-    // under way: the goal is whichever it accepted. (ros2-client's receive_goal_response drops
-    // the replies to other requests it reads, so each resend risks losing the acceptance of an
-    // earlier one: resends are kept rare.)
+    // under way: the goal is whichever it accepted. Each reply is read once from the goal
+    // service and matched against every request sent (the action client's
+    // receive_goal_response would discard the replies to the other requests).
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut sent = Vec::new();
     let mut refused = 0;
@@ -365,12 +365,14 @@ where
         );
         let since = Instant::now();
         while since.elapsed() < Duration::from_secs(5) {
-            for (req, id) in &sent {
-                match client.receive_goal_response(*req) {
-                    Ok(Some(r)) if r.accepted => break 'sent *id,
-                    Ok(Some(_)) => refused += 1,
-                    _ => {}
+            while let Ok(Some((reply_to, reply))) = client.goal_client().receive_response() {
+                let Some((_, id)) = sent.iter().find(|(req, _)| *req == reply_to) else {
+                    continue;
+                };
+                if reply.accepted {
+                    break 'sent *id;
                 }
+                refused += 1;
             }
             anyhow::ensure!(
                 refused < sent.len(),

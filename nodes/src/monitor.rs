@@ -3,7 +3,9 @@
 //! then the goal), which hold, the skill to run and whether the state is a failure, as the
 //! evaluation protocol judges the believed state (`Chain::applicable_skill`). Without a model
 //! it publishes nothing and says so once; it follows `/reskill/model` (see [`ModelWatch`]).
+//! For a viewer, the probabilities as text above the hand ([`markers::preconditions`]).
 
+use crate::markers::{self, Markers};
 use crate::ros;
 use crate::ros::model_watch::{advertise, subscribe};
 use crate::ros::params::{self, Declared, Get, Values};
@@ -103,12 +105,16 @@ pub fn declared() -> Vec<Declared> {
         params::ros_name("belief_topic", "/reskill/belief"),
         params::ros_name("symbolic_state_topic", "/reskill/symbolic_state"),
     ]
+    .into_iter()
+    .chain(Markers::declared("/reskill/markers/preconditions"))
+    .collect()
 }
 
 pub struct MonitorNode {
     shell: Shell,
     beliefs: Subscription<Belief>,
     symbolic: Publisher<SymbolicState>,
+    markers: Markers,
     /// Whether the lack of a model, and a refused belief since the last good one, were logged.
     said_no_model: bool,
     said_refused: bool,
@@ -130,11 +136,13 @@ impl MonitorNode {
             SymbolicState::type_name(),
             qos,
         )?;
+        let markers = Markers::new(&mut shell.node, &values)?;
         ros::spin(&mut shell.node)?;
         let me = MonitorNode {
             shell,
             beliefs,
             symbolic,
+            markers,
             said_no_model: false,
             said_refused: false,
         };
@@ -176,6 +184,9 @@ impl MonitorNode {
         match judge(&model.model.state.chain, &belief.state) {
             Ok(j) => {
                 let msg = symbolic_state(j, belief.header, belief.state, &model.info.sha256);
+                if self.markers.due(msg.header.stamp) {
+                    self.markers.publish(markers::preconditions(&msg));
+                }
                 let _ = self.symbolic.publish(msg);
                 self.said_refused = false;
             }

@@ -1,18 +1,21 @@
 //! `reskill_recovery_trainer`: `reskill train` behind the `/reskill/train_recoveries` action.
 //! Training runs on a worker thread (its rollouts on rayon's pool) while the node keeps
 //! serving: feedback after every REPS query, cancel between queries (the checkpoint keeps every
-//! completed one, and a later goal with `resume` continues it), `/reskill/load_model`, and
-//! `/reskill/model` (latched) announcing the current model to the other nodes.
+//! completed one, and a later goal with `resume` continues it), `/reskill/load_model`,
+//! `/reskill/draw_skill_graph` (a model's skill graph as SVG or DOT, as `reskill report --graph`
+//! draws it) and `/reskill/model` (latched) announcing the current model to the other nodes.
 
 use crate::ros;
 use crate::ros::action::{Arrival, Goals};
 use crate::ros::model_watch;
 use crate::ros::params::{self, Declared, Get, Values};
 use reskill::method::train::{self, RoundLog, TrainConfig, TrainError};
+use reskill::results::graph_picture;
 use reskill::robot::task::Task;
 use reskill_msgs::reskill_msgs::{
-    LoadModel, LoadModelRequest, LoadModelResponse, ModelInfo, TrainRecoveries,
-    TrainRecoveriesFeedback, TrainRecoveriesGoal, TrainRecoveriesResult, TrainingProgress,
+    DrawSkillGraph, DrawSkillGraphRequest, DrawSkillGraphResponse, LoadModel, LoadModelRequest,
+    LoadModelResponse, ModelInfo, TrainRecoveries, TrainRecoveriesFeedback, TrainRecoveriesGoal,
+    TrainRecoveriesResult, TrainingProgress,
 };
 use reskill_msgs::std_msgs::Header;
 use reskill_msgs::{RosService, RosType};
@@ -36,6 +39,7 @@ pub fn declared() -> Vec<Declared> {
         params::text("skills", ""),
         params::ros_name("action", "/reskill/train_recoveries"),
         params::ros_name("load_model_service", "/reskill/load_model"),
+        params::ros_name("draw_graph_service", "/reskill/draw_skill_graph"),
         params::ros_name("model_topic", "/reskill/model"),
         params::ros_name("progress_topic", "/reskill/training_progress"),
     ]
@@ -105,6 +109,7 @@ pub struct TrainerNode {
     task: Task,
     goals: Goals<TrainRecoveries>,
     load: Server<LoadModelRequest, LoadModelResponse>,
+    draw: Server<DrawSkillGraphRequest, DrawSkillGraphResponse>,
     model: Publisher<ModelInfo>,
     progress: Publisher<TrainingProgress>,
     current: ModelInfo,
@@ -126,6 +131,15 @@ impl TrainerNode {
                 ros::reliable(10),
             )
             .map_err(|e| anyhow::anyhow!("load_model service: {e:?}"))?;
+        let draw = node
+            .create_server(
+                ServiceMapping::Enhanced,
+                &ros::name(&values.string("draw_graph_service"))?,
+                &DrawSkillGraph::type_name(),
+                ros::reliable(10),
+                ros::reliable(10),
+            )
+            .map_err(|e| anyhow::anyhow!("draw_skill_graph service: {e:?}"))?;
         let topic = |node: &mut Node, n: &str, ty, qos| {
             node.create_topic(&ros::name(&values.string(n))?, ty, &qos)
                 .map_err(|e| anyhow::anyhow!("topic {n}: {e:?}"))
@@ -154,6 +168,7 @@ impl TrainerNode {
             task,
             goals,
             load,
+            draw,
             model,
             progress,
             current: ModelInfo::default(),
@@ -200,6 +215,28 @@ impl TrainerNode {
         }
     }
 
+    /// The skill graph of the request's model (the current one when it names none), drawn.
+    fn draw_graph(&self, req: &DrawSkillGraphRequest) -> Result<String, String> {
+        let path = match req.model.as_str() {
+            "" if self.current.path.is_empty() => {
+                return Err("no model loaded: name one, or train or load one first".into());
+            }
+            "" => PathBuf::from(&self.current.path),
+            m => PathBuf::from(m),
+        };
+        let loaded = model_watch::load(&path, "", "")?;
+        let state = &loaded.model.state;
+        let values = state
+            .graph
+            .value_iteration()
+            .map_err(|e| format!("{}: its skill graph: {e}", path.display()))?;
+        match req.format.as_str() {
+            "svg" => Ok(graph_picture::svg(state, &values)),
+            "dot" => Ok(graph_picture::dot(state, &values)),
+            other => Err(format!("format {other:?}: it is svg or dot")),
+        }
+    }
+
     fn announce(&mut self, info: ModelInfo) {
         self.log(
             LogLevel::Info,
@@ -228,6 +265,21 @@ impl TrainerNode {
         while let Ok(Some((id, req))) = self.load.receive_request() {
             let answer = self.load_model(&req.path);
             let _ = self.load.send_response(id, answer);
+        }
+        while let Ok(Some((id, req))) = self.draw.receive_request() {
+            let answer = match self.draw_graph(&req) {
+                Ok(graph) => DrawSkillGraphResponse {
+                    success: true,
+                    message: String::new(),
+                    graph,
+                },
+                Err(message) => DrawSkillGraphResponse {
+                    success: false,
+                    message,
+                    graph: String::new(),
+                },
+            };
+            let _ = self.draw.send_response(id, answer);
         }
         while let Some(arrival) = self.goals.next_goal(self.running.is_some()) {
             let Arrival::Accepted(info, goal) = arrival else {

@@ -210,11 +210,12 @@ pub fn svg(state: &TrainingState, values: &Values) -> String {
             "<path class=\"recovery\" d=\"M{x0:.1},{y0:.1} Q{cx:.1},{cy:.1} {x1:.1},{y1:.1}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"{w}\"{dash} marker-end=\"url(#arrow)\"><title>{what}: {said}</title></path>\n"
         ));
         if r.chosen {
-            // On the curve near its failure mode, where the labels of two modes do not meet.
+            // On the curve near its failure mode, where the labels of two modes do not meet; a
+            // white halo keeps it readable over the edges it crosses.
             let at = |p0: f64, c: f64, p1: f64| 0.49 * p0 + 0.42 * c + 0.09 * p1;
             let (lx, ly) = (at(x0, cx, x1), at(y0, cy, y1));
             s.push_str(&format!(
-                "<text x=\"{lx:.1}\" y=\"{ly:.1}\" fill=\"{colour}\" text-anchor=\"middle\">{said}</text>\n"
+                "<text x=\"{lx:.1}\" y=\"{ly:.1}\" fill=\"{colour}\" stroke=\"white\" stroke-width=\"4\" paint-order=\"stroke\" text-anchor=\"middle\">{said}</text>\n"
             ));
         }
     }
@@ -222,10 +223,12 @@ pub fn svg(state: &TrainingState, values: &Values) -> String {
         let (x0, x1) = (rho_x(i) + RADIUS, rho_x(i + 1) - RADIUS);
         s.push_str(&format!(
             "<line class=\"nominal\" x1=\"{x0:.1}\" y1=\"{ROW_Y}\" x2=\"{x1:.1}\" y2=\"{ROW_Y}\" stroke=\"black\" stroke-width=\"2\" marker-end=\"url(#arrow)\"/>\n\
-             <text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{} (q {q:.2})</text>\n",
-            (x0 + x1) / 2.0,
-            ROW_Y - 8.0,
-            p.skill(i)
+             <text x=\"{x:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>\n\
+             <text x=\"{x:.1}\" y=\"{:.1}\" text-anchor=\"middle\">q {q:.2}</text>\n",
+            ROW_Y - 20.0,
+            p.skill(i),
+            ROW_Y - 7.0,
+            x = (x0 + x1) / 2.0,
         ));
     }
     for j in 0..n {
@@ -286,8 +289,12 @@ mod tests {
         assert!(edges > 0 && chosen > 0);
         let svg = svg(&state, &values);
         assert!(
-            svg.contains(">RotateHandle (q "),
+            svg.contains(">RotateHandle</text>"),
             "the nominal skills are named"
+        );
+        assert_eq!(
+            svg.matches(">q 0.").count() + svg.matches(">q 1.").count(),
+            skills
         );
         assert_eq!(
             svg.matches("class=\"precondition\"").count(),

@@ -95,7 +95,8 @@ class Sim:
 DOMAINS = {"test_agreement": 11, "test_bags": 12, "test_evaluation_bags": 13,
            "test_executor": 14, "test_interfaces": 15, "test_learning_nodes": 16,
            "test_path_inputs": 17, "test_sample_bags": 18, "test_sim": 19, "test_trainer": 20,
-           "test_franka_cell": 21, "test_drop_in": 22, "test_faults": 23, "test_fuzz": 24}
+           "test_franka_cell": 21, "test_drop_in": 22, "test_faults": 23, "test_fuzz": 24,
+           "test_view": 25}
 OTHER_DOMAIN = 30
 
 

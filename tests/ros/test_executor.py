@@ -5,7 +5,8 @@ frame each), cancelled (the arm holds where it was), with bad goals, after a cli
 and after the sim was killed mid-goal (launch restarts it); a tiny model trained through
 /reskill/train_recoveries that the executor then runs with, without a restart; a corrupt model
 refused while the executor keeps its own; an episode recorded by `reskill record` and one by the
-goal's own bag, both replayed through the model; the trainer killed mid-training, restarted by
+goal's own bag (with the robot model, the frames and the markers a viewer draws), both replayed
+through the model; the trainer killed mid-training, restarted by
 launch, and a resume goal ending with the model of an uninterrupted run."""
 
 import json
@@ -28,7 +29,9 @@ from rcl_interfaces.msg import Log
 from reskill_msgs.msg import Belief, ModelInfo, SkillEvent, WorldState
 from reskill_msgs.srv import LoadModel
 from rcl_interfaces.srv import GetParameters, ListParameters
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
+from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
 
 from conftest import (BIN, DOMAINS, OTHER_DOMAIN, ROOT, child_of, peer, python, result_of, send,
                       start, wait_for)
@@ -90,6 +93,11 @@ def test_the_whole_graph_is_visible_with_its_types(rcl, launch):
         "/joint_states": "sensor_msgs/msg/JointState",
         "/tf": "tf2_msgs/msg/TFMessage",
         "/tf_static": "tf2_msgs/msg/TFMessage",
+        "/reskill/markers/door": "visualization_msgs/msg/MarkerArray",
+        "/reskill/markers/belief": "visualization_msgs/msg/MarkerArray",
+        "/reskill/markers/preconditions": "visualization_msgs/msg/MarkerArray",
+        "/reskill/markers/failure_mode": "visualization_msgs/msg/MarkerArray",
+        "/reskill/markers/waypoints": "visualization_msgs/msg/MarkerArray",
     }
     # The actions' hidden topics, with the action types.
     want["/reskill/execute_task/_action/feedback"] = "reskill_msgs/action/ExecuteTask_FeedbackMessage"
@@ -470,6 +478,52 @@ def test_a_goal_with_a_bag_records_its_episode_with_the_facts(rcl, executor, wor
     again = result_of(rcl, send(rcl, executor, task("open-loop", bag=str(bag))))
     assert again.status == 6 and "exists already" in again.result.message, again.result.message
     assert bag.stat().st_size == size
+    the_bag_holds_the_scene_a_viewer_draws(bag, r.result)
+
+
+VIEW_TYPES = {"tf2_msgs/msg/TFMessage": TFMessage,
+              "visualization_msgs/msg/MarkerArray": MarkerArray}
+
+
+def the_bag_holds_the_scene_a_viewer_draws(bag, result):
+    """The robot model, the frames and the markers are in the episode's bag; they decode alike in
+    the MCAP readers (from the bag's own definitions) and in rclpy; every frame a marker is
+    drawn in is in the bag's TF tree; the waypoints are drawn once per skill, before it runs."""
+    counts, frames, marker_frames, waypoints = {}, set(), set(), []
+    with open(bag, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if schema.name not in VIEW_TYPES and channel.topic != "/robot_description":
+                continue
+            if channel.topic == "/robot_description":
+                assert "<robot" in decoded.data
+                continue
+            ours = deserialize_message(message.data, VIEW_TYPES[schema.name])
+            if schema.name == "tf2_msgs/msg/TFMessage":
+                assert [t.child_frame_id for t in ours.transforms] == \
+                    [t.child_frame_id for t in decoded.transforms]
+                for t in ours.transforms:
+                    frames |= {t.header.frame_id, t.child_frame_id}
+                continue
+            assert [(m.ns, m.id, m.type) for m in ours.markers] == \
+                [(m.ns, m.id, m.type) for m in decoded.markers]
+            marker_frames |= {m.header.frame_id for m in ours.markers}
+            if channel.topic == "/reskill/markers/waypoints":
+                label = [m for m in ours.markers if m.type == 9]
+                path = [m for m in ours.markers if m.type == 4]
+                assert len(path[0].points) > 10, channel.topic
+                waypoints.append(label[0].text)
+    for t in ["/tf", "/tf_static", "/joint_states", "/robot_description", "/reskill/markers/door",
+              "/reskill/markers/belief", "/reskill/markers/preconditions",
+              "/reskill/markers/waypoints"]:
+        assert counts.get(t, 0) > 0, (t, counts)
+    if result.recoveries:
+        assert counts.get("/reskill/markers/failure_mode", 0) > 0, counts
+    assert {"panda_link0", "panda_hand", "door", "door_panel", "door_handle",
+            "believed_handle"} <= frames, frames
+    assert marker_frames and marker_frames <= frames, marker_frames - frames
+    assert waypoints == list(result.skills), waypoints
 
 
 def test_the_trainer_killed_mid_training_is_restarted_and_resume_ends_with_the_same_model(

@@ -8,6 +8,7 @@ import json
 import math
 import subprocess
 
+import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -16,6 +17,7 @@ from rcl_interfaces.srv import SetParameters
 from reskill_msgs.msg import Belief, FailureMode, ModelInfo, SkillEvent, SymbolicState
 from reskill_msgs.srv import ClassifyFailure
 from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import Marker, MarkerArray
 
 from conftest import BIN, OTHER_DOMAIN, ROOT, Sim, start, wait_for
 
@@ -148,6 +150,57 @@ def test_the_believed_handle_is_a_frame_at_the_beliefs_handle(rcl, nodes):
     assert 27.0 < rate < 33.0, f"believed handle frames at {rate:.1f} a second of sim time"
     rcl.destroy_subscription(beliefs.sub)
     rcl.destroy_subscription(tf.sub)
+
+
+def test_the_belief_and_the_preconditions_are_drawn(rcl, nodes):
+    """The belief's marker is its handle's 2-sigma ellipsoid: at the belief's handle, with the
+    covariance's eigenvectors as axes and 4 standard deviations across each; the monitor's are
+    each precondition's probability as published in the symbolic state of the same stamp."""
+    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    beliefs = Inbox(rcl, Belief, "/reskill/belief", reliable)
+    states = Inbox(rcl, SymbolicState, "/reskill/symbolic_state", reliable)
+    drawn = Inbox(rcl, MarkerArray, "/reskill/markers/belief")
+    judged = Inbox(rcl, MarkerArray, "/reskill/markers/preconditions")
+    beliefs.after(rcl, 300, "beliefs", timeout=30)
+    by_stamp = {key(b.header.stamp): b for b in beliefs.msgs}
+    pairs = [(m.markers[0], by_stamp[key(m.markers[0].header.stamp)]) for m in drawn.msgs
+             if key(m.markers[0].header.stamp) in by_stamp]
+    assert len(pairs) >= 20, f"{len(pairs)} belief markers at a belief's stamp"
+    for e, b in pairs:
+        assert (e.type, e.header.frame_id) == (Marker.SPHERE, "panda_link0")
+        p = e.pose.position
+        assert (p.x, p.y, p.z) == pytest.approx(tuple(b.state[11:14]), abs=1e-9)
+        cov = np.array(b.handle_covariance).reshape(3, 3)
+        q = e.pose.orientation
+        axes = rotation(q.x, q.y, q.z, q.w)
+        widths = np.array([e.scale.x, e.scale.y, e.scale.z])
+        # The covariance in the marker's axes is diagonal with (width / 4)^2 on it.
+        inside = axes.T @ cov @ axes
+        # (A width is at least 1 mm, so that a certain belief still shows.)
+        expected = np.where(widths > 1e-3, widths / 4, 0.0)
+        assert np.allclose(np.diag(inside), expected ** 2, rtol=1e-6, atol=1e-7), (inside, widths)
+        assert np.allclose(inside - np.diag(np.diag(inside)), 0, atol=1e-10)
+    states_at = {key(s.header.stamp): s for s in states.msgs}
+    texts = [(m, states_at[key(m.markers[0].header.stamp)]) for m in judged.msgs
+             if key(m.markers[0].header.stamp) in states_at]
+    assert texts, "precondition markers at a symbolic state's stamp"
+    for m, s in texts:
+        lines = [t.text for t in m.markers[:len(s.names)]]
+        assert lines == [f"{n}: {p:.2f}" for n, p in zip(s.names, s.probability)]
+    for inbox in (beliefs, states, drawn, judged):
+        rcl.destroy_subscription(inbox.sub)
+
+
+def key(stamp):
+    return stamp.sec, stamp.nanosec
+
+
+def rotation(x, y, z, w):
+    """The rotation matrix of a unit quaternion."""
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 def test_the_symbolic_state_has_the_models_preconditions(rcl, nodes):

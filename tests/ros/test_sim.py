@@ -25,6 +25,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import Marker, MarkerArray
 
 import yaml
 
@@ -451,6 +452,35 @@ def test_the_tf_tree_gives_the_current_pose_the_merged_joint_states_and_the_door
         moved = rotate(rotation, grasp)
         handle = tuple(a + b for a, b in zip(position, moved))
         assert math.dist(handle, states[key(m.transforms[-1].header.stamp)][11:14]) < 0.001
+
+
+def test_the_door_markers_are_its_solids_in_its_frames(rcl, sim):
+    """Latched for a viewer that joins late: the panel's box in `door_panel` with the scene's
+    width, height and thickness, hinged where the scene says, and the lever's grip in
+    `door_handle` with the handle's length, thickness and depth at its standoff."""
+    markers = Inbox(rcl, MarkerArray, "/reskill/markers/door", LATCHED)
+    wait_for(lambda: markers.msgs, what="the door's markers", spin=rcl)
+    by_frame = {}
+    for m in markers.msgs[-1].markers:
+        assert (m.ns, m.action, m.frame_locked) == ("door", Marker.ADD, True)
+        by_frame.setdefault(m.header.frame_id, []).append(m)
+    assert set(by_frame) == {"door_panel", "door_handle"}, set(by_frame)
+    scene = yaml.safe_load((ROOT / "config" / "scene.yaml").read_text())
+    door = scene["door"]
+    (panel,) = [m for m in by_frame["door_panel"] if m.type == Marker.CUBE]
+    assert (panel.scale.x, panel.scale.y, panel.scale.z) == pytest.approx(
+        (door["width"], door["height"], door["thickness"]), abs=1e-6)
+    # The panel's hinge edge at hub_from_hinge from the handle axis, its bottom hub_height below.
+    p = panel.pose.position
+    assert p.x - door["width"] / 2 == pytest.approx(-door["hub_from_hinge"], abs=1e-6)
+    assert p.y - door["height"] / 2 == pytest.approx(-door["hub_height"], abs=1e-6)
+    lever = next(h for h in scene["handles"] if h["name"] == "lever1")
+    grips = [m for m in by_frame["door_handle"] if m.type == Marker.CUBE]
+    assert len(grips) == 1 and len(by_frame["door_handle"]) == 2, by_frame["door_handle"]
+    g = grips[0]
+    assert (g.scale.x, g.scale.y, g.scale.z) == pytest.approx(
+        (lever["length"], lever["thickness"], lever["depth"]), abs=1e-6)
+    assert g.pose.position.z == pytest.approx(-lever["standoff"], abs=1e-6)
 
 
 SWITCHED_OFF = """

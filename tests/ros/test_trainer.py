@@ -1,6 +1,7 @@
 """reskill_recovery_trainer from rclpy: a training goal streams a feedback per REPS query and
 announces the model it wrote; cancel keeps the checkpoint and a resume goal ends with the model
-of an uninterrupted run; bad goals and corrupt model files are refused with the reason."""
+of an uninterrupted run; bad goals and corrupt model files are refused with the reason; the
+skill graph is drawn as `reskill report --graph` draws it."""
 
 import hashlib
 import json
@@ -13,7 +14,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import Log
 from reskill_msgs.action import TrainRecoveries
 from reskill_msgs.msg import ModelInfo, TrainingProgress
-from reskill_msgs.srv import LoadModel
+from reskill_msgs.srv import DrawSkillGraph, LoadModel
 
 from conftest import BIN, ROOT, start, wait_for
 
@@ -138,3 +139,31 @@ def test_a_corrupt_model_is_refused_and_the_current_one_kept(rcl, trainer, tmp_p
     assert not a.success and "corrupt.json" in a.message, a.message
     assert a.model.loaded and a.model.path == str(good), a.model
     assert a.model.sha256 == hashlib.sha256(good.read_bytes()).hexdigest()
+
+
+def test_the_skill_graph_is_drawn_as_the_report_draws_it(rcl, trainer, tmp_path):
+    """/reskill/draw_skill_graph gives the SVG and the DOT that `reskill report --graph` writes
+    for the same model, and refuses a format or a file it cannot draw, naming it."""
+    draw = rcl.create_client(DrawSkillGraph, "/reskill/draw_skill_graph")
+    assert draw.wait_for_service(timeout_sec=20)
+
+    def call(model, fmt):
+        future = draw.call_async(DrawSkillGraph.Request(model=model, format=fmt))
+        wait_for(future.done, 30, "draw_skill_graph answer", spin=rcl)
+        return future.result()
+
+    model = tmp_path / "sample.json"
+    model.write_bytes((ROOT / "bags" / "model.json").read_bytes())
+    report = tmp_path / "report"
+    subprocess.run([str(BIN / "reskill"), "report", "--graph", "--out", str(report), "--models",
+                    str(model)],
+                   check=True, capture_output=True, timeout=120)
+    for fmt in ["svg", "dot"]:
+        a = call(str(model), fmt)
+        assert a.success, a.message
+        assert a.graph == (report / f"sample-graph.{fmt}").read_text(), fmt
+    assert call(str(model), "svg").graph.lstrip().startswith(("<svg", "<?xml"))
+    a = call(str(model), "png")
+    assert not a.success and '"png"' in a.message and not a.graph, a.message
+    a = call(str(tmp_path / "missing.json"), "svg")
+    assert not a.success and "missing.json" in a.message, a.message

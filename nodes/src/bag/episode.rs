@@ -1,8 +1,8 @@
 //! The skill executor's bags of its episodes (an `ExecuteTask` goal's `bag`): every topic
 //! `reskill record` knows ([`record::TOPICS`]: the arm's commands and states, perception, the
-//! belief, the symbolic state, the failure mode, the skill events, the ground truth), from
-//! before the episode's reset to its end, with the episode's facts in the bag's metadata
-//! (`custom_data`).
+//! belief, the symbolic state, the failure mode, the skill events, the ground truth, the robot
+//! model, the frames and the markers), from before the episode's reset to its end, with the
+//! episode's facts in the bag's metadata (`custom_data`).
 //!
 //! A recorder thread with its own node subscribes at the first goal with a bag and waits until
 //! it knows the publishers the episode needs; it then stays subscribed, so a later episode's
@@ -134,11 +134,13 @@ fn start(recorder: &mut Option<Recorder>, path: &std::path::Path) -> Result<Reco
         std::thread::sleep(SETTLE);
         *recorder = Some(r);
     }
-    // What arrived before the episode belongs to none.
+    // What arrived before the episode belongs to none, but for what latched topics last sent.
+    let mut bag = Recording::create(path, &record::TOPICS).map_err(why)?;
     if let Some(r) = recorder {
         let _ = r.drain(None);
+        r.write_latched(&mut bag).map_err(why)?;
     }
-    Recording::create(path, &record::TOPICS).map_err(why)
+    Ok(bag)
 }
 
 fn finish(

@@ -14,6 +14,9 @@ use reskill_msgs::reskill_msgs::{
 };
 use reskill_msgs::rosgraph_msgs::Clock;
 use reskill_msgs::sensor_msgs::JointState;
+use reskill_msgs::std_msgs::StringMsg;
+use reskill_msgs::tf2_msgs::TFMessage;
+use reskill_msgs::visualization_msgs::MarkerArray;
 use ros2_client::Node;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -24,8 +27,9 @@ use std::time::{Duration, Instant};
 /// What a subscription yields: the message in CDR and its source timestamp (ns).
 type Take = Box<dyn FnMut() -> Option<(Vec<u8>, Option<i64>)>>;
 
-/// The topics `reskill record` knows: the node set's and the arm's (franka_ros2's names).
-pub const TOPICS: [(&str, &str, Qos); 13] = [
+/// The topics `reskill record` knows: the node set's and the arm's (franka_ros2's names), and
+/// what a viewer draws (the robot model, the frames and the markers).
+pub const TOPICS: [(&str, &str, Qos); 22] = [
     (
         "/franka/joint_states",
         "sensor_msgs/msg/JointState",
@@ -79,6 +83,35 @@ pub const TOPICS: [(&str, &str, Qos); 13] = [
         Qos::Reliable,
     ),
     ("/clock", "rosgraph_msgs/msg/Clock", Qos::Reliable),
+    ("/joint_states", "sensor_msgs/msg/JointState", Qos::Reliable),
+    ("/robot_description", "std_msgs/msg/String", Qos::Latched),
+    ("/tf", "tf2_msgs/msg/TFMessage", Qos::Reliable),
+    ("/tf_static", "tf2_msgs/msg/TFMessage", Qos::Latched),
+    (
+        "/reskill/markers/door",
+        "visualization_msgs/msg/MarkerArray",
+        Qos::Latched,
+    ),
+    (
+        "/reskill/markers/belief",
+        "visualization_msgs/msg/MarkerArray",
+        Qos::Reliable,
+    ),
+    (
+        "/reskill/markers/preconditions",
+        "visualization_msgs/msg/MarkerArray",
+        Qos::Reliable,
+    ),
+    (
+        "/reskill/markers/failure_mode",
+        "visualization_msgs/msg/MarkerArray",
+        Qos::Reliable,
+    ),
+    (
+        "/reskill/markers/waypoints",
+        "visualization_msgs/msg/MarkerArray",
+        Qos::Reliable,
+    ),
 ];
 
 /// Something to do with a message type known at run time only by its name: see [`with_type`].
@@ -101,6 +134,9 @@ pub fn with_type<F: ForType>(ty: &str, f: F) -> Option<F::Out> {
         "reskill_msgs/msg/ModelInfo" => f.run::<ModelInfo>(),
         "reskill_msgs/msg/TrainingProgress" => f.run::<TrainingProgress>(),
         "rosgraph_msgs/msg/Clock" => f.run::<Clock>(),
+        "std_msgs/msg/String" => f.run::<StringMsg>(),
+        "tf2_msgs/msg/TFMessage" => f.run::<TFMessage>(),
+        "visualization_msgs/msg/MarkerArray" => f.run::<MarkerArray>(),
         _ => return None,
     })
 }
@@ -162,10 +198,14 @@ pub fn select(wanted: &[String]) -> anyhow::Result<Vec<(&'static str, &'static s
 }
 
 /// Subscriptions to the topics a bag records, on their own node: they drain into a
-/// [`Recording`] when there is one, and are dropped when not.
+/// [`Recording`] when there is one, and are dropped when not. The last message of each latched
+/// topic is kept: a latched topic sends once, and every bag started later must still hold it
+/// (a viewer without `/tf_static` has no robot).
 pub struct Recorder {
     node: Node,
     taps: Vec<Take>,
+    latched: Vec<bool>,
+    last: Vec<Option<(Vec<u8>, u64)>>,
 }
 
 impl Recorder {
@@ -177,7 +217,24 @@ impl Recorder {
         for &(topic, ty, qos) in topics {
             taps.push(take_for(&mut node, topic, ty, qos)?);
         }
-        Ok(Recorder { node, taps })
+        Ok(Recorder {
+            node,
+            taps,
+            latched: topics.iter().map(|t| t.2 == Qos::Latched).collect(),
+            last: vec![None; topics.len()],
+        })
+    }
+
+    /// Writes into a bag just started what each latched topic last sent.
+    pub fn write_latched(&self, into: &mut Recording) -> anyhow::Result<()> {
+        let log = ros::now_ns().max(0) as u64;
+        for (i, last) in self.last.iter().enumerate() {
+            if let Some((cdr, publish)) = last {
+                into.bag.write(into.channels[i], log, *publish, cdr)?;
+                into.counts[i] += 1;
+            }
+        }
+        Ok(())
     }
 
     /// The topics of `topics` no publisher of which is known yet.
@@ -191,18 +248,13 @@ impl Recorder {
 
     /// Takes everything that has arrived, into `into` when recording; whether anything had.
     pub fn drain(&mut self, mut into: Option<&mut Recording>) -> anyhow::Result<bool> {
-        let mut any = false;
-        for (i, take) in self.taps.iter_mut().enumerate() {
-            while let Some((cdr, sent)) = take() {
-                any = true;
-                if let Some(r) = into.as_deref_mut() {
-                    let log = ros::now_ns().max(0) as u64;
-                    let publish = sent.map_or(log, |t| t.max(0) as u64);
-                    r.bag.write(r.channels[i], log, publish, &cdr)?;
-                    r.counts[i] += 1;
-                }
+        let any = self.take(|i, cdr, log, publish| {
+            if let Some(r) = into.as_deref_mut() {
+                r.bag.write(r.channels[i], log, publish, cdr)?;
+                r.counts[i] += 1;
             }
-        }
+            Ok(())
+        })?;
         if let Some(r) = into
             && r.flushed.elapsed() > Duration::from_secs(1)
         {
@@ -210,6 +262,35 @@ impl Recorder {
             r.flushed = Instant::now();
         }
         Ok(any)
+    }
+
+    /// Hands `each` everything that has arrived: the topic's index, the message in CDR, its
+    /// arrival and its publish time (ns); whether anything had.
+    pub fn take(
+        &mut self,
+        mut each: impl FnMut(usize, &[u8], u64, u64) -> anyhow::Result<()>,
+    ) -> anyhow::Result<bool> {
+        let mut any = false;
+        for (i, take) in self.taps.iter_mut().enumerate() {
+            while let Some((cdr, sent)) = take() {
+                any = true;
+                let log = ros::now_ns().max(0) as u64;
+                let publish = sent.map_or(log, |t| t.max(0) as u64);
+                each(i, &cdr, log, publish)?;
+                if self.latched[i] {
+                    self.last[i] = Some((cdr, publish));
+                }
+            }
+        }
+        Ok(any)
+    }
+
+    /// What each latched topic last sent, by topic index.
+    pub fn latched(&self) -> impl Iterator<Item = (usize, &[u8])> {
+        self.last
+            .iter()
+            .enumerate()
+            .filter_map(|(i, l)| l.as_ref().map(|(cdr, _)| (i, cdr.as_slice())))
     }
 }
 

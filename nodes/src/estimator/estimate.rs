@@ -394,10 +394,11 @@ pub fn declared() -> Vec<Declared> {
         params::ros_name("skill_events_topic", "/reskill/skill_events"),
         params::ros_name("belief_topic", "/reskill/belief"),
         params::ros_name("tf_topic", "/tf"),
+        params::ros_name("markers_topic", "/reskill/markers/belief"),
         Declared {
             name: "view_rate",
             default: Double(30.0),
-            check: params::positive,
+            check: params::non_negative,
         },
     ]
 }

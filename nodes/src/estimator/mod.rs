@@ -25,8 +25,9 @@
 //! and a handle tracker; in the sim, its ground truth `/reskill/sim/world_state` can stand in)
 //! they come from it.
 //!
-//! For a viewer, the believed handle as a frame on `/tf` ([`frames::believed_handle`]), at
-//! `view_rate` per second of the beliefs' stamps.
+//! For a viewer, the believed handle as a frame on `/tf` ([`frames::believed_handle`]) and its
+//! covariance ellipsoid on `markers_topic` ([`markers::belief`]), at `view_rate` per second of
+//! the beliefs' stamps.
 
 pub mod door;
 mod estimate;
@@ -34,6 +35,7 @@ mod estimate;
 pub use estimate::*;
 
 use crate::frames::{self, Throttle};
+use crate::markers;
 use crate::ros;
 use crate::ros::model_watch::{advertise, read_at_start, subscribe};
 use crate::ros::params::{Get, Values};
@@ -43,6 +45,7 @@ use reskill_msgs::geometry_msgs::{PoseStamped, PoseWithCovarianceStamped};
 use reskill_msgs::reskill_msgs::{Belief, SkillEvent, WorldState};
 use reskill_msgs::sensor_msgs::JointState;
 use reskill_msgs::tf2_msgs::TFMessage;
+use reskill_msgs::visualization_msgs::MarkerArray;
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Node, Publisher, Subscription};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -61,6 +64,7 @@ pub struct EstimatorNode {
     door_state: Option<Subscription<WorldState>>,
     belief: Publisher<Belief>,
     tf: Publisher<TFMessage>,
+    markers: Publisher<MarkerArray>,
     view: Throttle,
     /// The inputs refused so far, each logged the first time: a stream of bad input does not
     /// flood rosout.
@@ -119,6 +123,12 @@ impl EstimatorNode {
             TFMessage::type_name(),
             ros::reliable(100),
         )?;
+        let markers = advertise(
+            &mut node,
+            &s("markers_topic"),
+            MarkerArray::type_name(),
+            ros::reliable(10),
+        )?;
         ros::spin(&mut node)?;
         let me = EstimatorNode {
             node,
@@ -131,6 +141,7 @@ impl EstimatorNode {
             door_state,
             belief,
             tf,
+            markers,
             view: Throttle::new(values.double("view_rate")),
             refused: Default::default(),
         };
@@ -217,6 +228,7 @@ impl EstimatorNode {
                 let _ = self.tf.publish(TFMessage {
                     transforms: vec![frames::believed_handle(&b)],
                 });
+                let _ = self.markers.publish(markers::belief(&b));
             }
             let _ = self.belief.publish(b);
         }

@@ -7,10 +7,12 @@ use super::preflight::Preflight;
 use super::{EXECUTOR_STREAM, HOLD_STEP, Job, Report, event_of, facts};
 use crate::bag::episode::EpisodeBags;
 use crate::franka::{FrankaRobot, GraspCheck, Limits, MinRates, Names};
+use crate::markers;
 use crate::ros;
 use crate::ros::model_watch::{advertise, subscribe};
 use crate::ros::params::{Get, Values};
 use nalgebra::Vector3;
+use rand_chacha::ChaCha8Rng;
 use reskill::results::policy::{Choice, Policy, Strategy};
 use reskill::robot::episode::episode_rng;
 use reskill::robot::hardware::{Robot, RobotError};
@@ -24,6 +26,7 @@ use reskill_msgs::reskill_msgs::{
     ResetEpisodeRequest, ResetEpisodeResponse, SkillEvent, SymbolicState,
 };
 use reskill_msgs::std_msgs::Header;
+use reskill_msgs::visualization_msgs::MarkerArray;
 use reskill_msgs::{RosService, RosType};
 use ros2_client::action::GoalStatusEnum;
 use ros2_client::ros2::LogLevel;
@@ -70,6 +73,10 @@ pub(super) struct Arm {
     task_start: Time,
     /// A dry run's plans go here, and nothing to the arm.
     dry_run: Option<DryRun>,
+    /// Each skill's waypoints, planned from where the arm is before it runs, for a viewer.
+    waypoints: Publisher<MarkerArray>,
+    limits: Limits,
+    base_frame: String,
 }
 
 /// What a dry run needs: where the plans go, and the limits they are checked against.
@@ -154,7 +161,14 @@ impl Arm {
                 })
             }
         };
-        let robot = FrankaRobot::new(node, &names, limits, grasp, dry_run.is_none())?;
+        let waypoints = advertise(
+            node,
+            &values.string("markers_topic"),
+            MarkerArray::type_name(),
+            ros::reliable(10),
+        )?;
+        let base_frame = format!("{}_link0", names.arm_id);
+        let robot = FrankaRobot::new(node, &names, limits.clone(), grasp, dry_run.is_none())?;
         let rates = MinRates {
             arm: values.double("min_state_rate"),
             gripper: values.double("min_gripper_rate"),
@@ -221,6 +235,9 @@ impl Arm {
             ready: false,
             task_start: Time::ZERO,
             dry_run,
+            waypoints,
+            limits,
+            base_frame,
         })
     }
 
@@ -354,6 +371,7 @@ impl Arm {
                 }
                 _ => event_of(&choice),
             };
+            self.draw_waypoints(&choice, &name, &policy, &belief, &rng);
             self.event(kind, &name, true, mode_id, target, "");
             result.skills.push(name.clone());
             let mut arm = Stoppable {
@@ -386,6 +404,34 @@ impl Arm {
             },
         );
         Ok(message)
+    }
+
+    /// Publishes the waypoints `choice` will take the arm through: planned on a copy of the
+    /// episode's random stream, so the run draws what it would have drawn.
+    fn draw_waypoints(
+        &self,
+        choice: &Choice,
+        name: &str,
+        policy: &Policy,
+        belief: &reskill::robot::task::Belief,
+        rng: &ChaCha8Rng,
+    ) {
+        let mut planner = Planner::new(
+            &self.limits,
+            self.robot.tcp_pose(),
+            self.robot.joints(),
+            self.robot.gripper_width(),
+        );
+        let Ok(()) = policy.run(choice, &self.task, &mut planner, belief, &mut rng.clone());
+        let (path, waypoints) = planner.take_waypoints();
+        let stamp = ros::stamp(self.robot.now_ns());
+        let _ = self.waypoints.publish(markers::waypoints(
+            name,
+            &self.base_frame,
+            stamp,
+            &path,
+            &waypoints,
+        ));
     }
 
     /// The pre-flight and the gripper's homing, before the first task.

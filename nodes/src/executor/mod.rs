@@ -154,6 +154,7 @@ pub fn declared() -> Vec<Declared> {
             check: params::any,
         },
         params::ros_name("planned_path_topic", "/reskill/planned_path"),
+        params::ros_name("markers_topic", "/reskill/markers/waypoints"),
     ]
 }
 

@@ -68,6 +68,20 @@ impl<'a> Planner<'a> {
         };
         (path, self.refused.take())
     }
+
+    /// The targets planned since the last call, and the waypoints among them: where the
+    /// targets hold (the skill settles or switches the gripper there) and the last.
+    pub(super) fn take_waypoints(&mut self) -> (Vec<Isometry3<f64>>, Vec<Isometry3<f64>>) {
+        let poses: Vec<_> = self.poses.drain(..).collect();
+        let mut waypoints: Vec<_> = poses
+            .windows(2)
+            .filter(|w| w[1].0 - w[0].0 > 1.5 * STREAM_PERIOD)
+            .map(|w| w[0].1)
+            .collect();
+        waypoints.extend(poses.last().map(|p| p.1));
+        self.refused = None;
+        (poses.into_iter().map(|p| p.1).collect(), waypoints)
+    }
 }
 
 impl Robot for Planner<'_> {

@@ -9,6 +9,7 @@ mod state;
 pub use state::{ArmState, truth};
 
 use crate::frames::{self, RobotFrames, Throttle};
+use crate::markers;
 use crate::ros;
 use crate::ros::action::Goals;
 use crate::ros::model_watch::advertise;
@@ -34,6 +35,7 @@ use reskill_msgs::sensor_msgs::JointState;
 use reskill_msgs::std_msgs::{Header, StringMsg};
 use reskill_msgs::std_srvs::{Trigger, TriggerResponse};
 use reskill_msgs::tf2_msgs::TFMessage;
+use reskill_msgs::visualization_msgs::MarkerArray;
 use reskill_msgs::{RosService, RosType};
 use ros2_client::action::{GoalId, GoalInfo, GoalStatusEnum};
 use ros2_client::ros2::LogLevel;
@@ -132,11 +134,12 @@ pub fn declared() -> Vec<Declared> {
         Declared {
             name: "state_publish_rate",
             default: Double(30.0),
-            check: params::positive,
+            check: params::non_negative,
         },
         params::ros_name("merged_joint_states_topic", "/joint_states"),
         params::ros_name("tf_topic", "/tf"),
         params::ros_name("tf_static_topic", "/tf_static"),
+        params::ros_name("door_markers_topic", "/reskill/markers/door"),
         params::ros_name("handle_pose_topic", "/reskill/perception/handle_pose"),
         params::ros_name("world_state_topic", "/reskill/sim/world_state"),
         params::ros_name("reset_service", "/reskill/sim/reset"),
@@ -205,6 +208,8 @@ pub struct SimNode {
     robot_state: Option<(RobotFrames, Publisher<JointState>)>,
     tf: Publisher<TFMessage>,
     _tf_static: Option<Publisher<TFMessage>>,
+    /// The door's solids, latched: sent again at every reset (a new handle has its own).
+    door_markers: Publisher<MarkerArray>,
     /// When the next merged state and frames are due.
     view: Throttle,
     equilibrium: Subscription<PoseStamped>,
@@ -312,6 +317,12 @@ impl SimNode {
         } else {
             (None, None)
         };
+        let door_markers = advertise::<MarkerArray>(
+            &mut node,
+            &values.string("door_markers_topic"),
+            MarkerArray::type_name(),
+            ros::latched(),
+        )?;
         let eq = topic(
             &mut node,
             "equilibrium_pose_topic",
@@ -369,6 +380,7 @@ impl SimNode {
             robot_state,
             tf,
             _tf_static: tf_static,
+            door_markers,
             view: Throttle::new(values.double("state_publish_rate")),
             equilibrium,
             reset,
@@ -385,6 +397,7 @@ impl SimNode {
             next_perception_ns: 0,
         };
         me.publish_state();
+        me.publish_door();
         me.perceive();
         me.log(
             LogLevel::Info,
@@ -571,6 +584,13 @@ impl SimNode {
         let _ = self.tf.publish(TFMessage { transforms });
     }
 
+    fn publish_door(&self) {
+        let (panel, handle) = self.sim.door_shapes();
+        let _ = self
+            .door_markers
+            .publish(markers::door(self.header().stamp, &panel, &handle));
+    }
+
     fn truth(&self, header: Header) -> WorldState {
         truth(
             &self.sim,
@@ -743,6 +763,7 @@ impl SimNode {
                         Some(start_ns - (self.live("lockstep_period", 0.02) * 1e9) as i64);
                 }
                 self.publish_state();
+                self.publish_door();
                 self.perceive();
                 ResetEpisodeResponse {
                     success: true,

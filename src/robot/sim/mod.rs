@@ -42,6 +42,25 @@ impl DoorPlacement {
     }
 }
 
+/// A solid of the door: its shape about its origin, placed at `pose` in its body's frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Solid {
+    pub pose: Isometry3<f64>,
+    pub shape: SolidShape,
+}
+
+/// A door solid's shape (m). A cylinder's axis is its local y.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SolidShape {
+    /// Full extents along x, y, z.
+    Box([f64; 3]),
+    Ball(f64),
+    Cylinder {
+        length: f64,
+        radius: f64,
+    },
+}
+
 /// All the physics state that a snapshot copies.
 #[derive(Clone)]
 struct Physics {
@@ -307,6 +326,38 @@ impl Sim {
     pub fn door_poses(&self) -> (Isometry3<f64>, Isometry3<f64>) {
         let pose = |b: RigidBodyHandle| pose_to_f64(self.physics.bodies[b].position());
         (pose(self.door.panel_body), pose(self.door.handle_body))
+    }
+
+    /// The solids of the door panel and of the handle, each in its body's frame (the frames
+    /// [`Sim::door_poses`] gives), for a viewer to draw.
+    pub fn door_shapes(&self) -> (Vec<Solid>, Vec<Solid>) {
+        let solids = |b: RigidBodyHandle| -> Vec<Solid> {
+            self.physics.bodies[b]
+                .colliders()
+                .iter()
+                .filter_map(|&c| {
+                    let c = &self.physics.colliders[c];
+                    let shape = c.shape();
+                    let shape = if let Some(b) = shape.as_cuboid() {
+                        let h = to_f64(b.half_extents);
+                        SolidShape::Box([2.0 * h.x, 2.0 * h.y, 2.0 * h.z])
+                    } else if let Some(b) = shape.as_ball() {
+                        SolidShape::Ball(b.radius as f64)
+                    } else {
+                        let c = shape.as_cylinder()?;
+                        SolidShape::Cylinder {
+                            length: 2.0 * c.half_height as f64,
+                            radius: c.radius as f64,
+                        }
+                    };
+                    let pose = c
+                        .position_wrt_parent()
+                        .map_or(Isometry3::identity(), pose_to_f64);
+                    Some(Solid { pose, shape })
+                })
+                .collect()
+        };
+        (solids(self.door.panel_body), solids(self.door.handle_body))
     }
 
     /// Distance travelled by the TCP since the start (m): the task's cost.
