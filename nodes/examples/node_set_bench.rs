@@ -73,6 +73,7 @@ fn main() -> anyhow::Result<()> {
         logs: root.join("target/bench-node-set"),
         train: None,
         evaluate: None,
+        view: None,
         bin: root.join("target/release"),
     };
     let stop = AtomicBool::new(false);

@@ -4,7 +4,8 @@
 //! are matched, restarts a node that dies, and stops them all on Ctrl-C or SIGTERM. With
 //! `--train` and `--evaluate` it runs the main job through the nodes: train recoveries through
 //! the trainer's action, then run the evaluation episodes of every strategy through the
-//! executor's action, and compare them with the same model evaluated in-process.
+//! executor's action, and compare them with the same model evaluated in-process. With `--view`
+//! it also serves the view to Foxglove (`reskill view`).
 
 use crate::judge::Judge;
 use crate::ros;
@@ -124,6 +125,8 @@ pub struct Options {
     pub train: Option<PathBuf>,
     /// Evaluate every strategy through the executor: seeds x episodes each.
     pub evaluate: Option<(usize, usize)>,
+    /// Serve the view to Foxglove on this port (`reskill view`) beside the set.
+    pub view: Option<u16>,
     /// Where the executables are.
     pub bin: PathBuf,
 }
@@ -189,6 +192,17 @@ impl NodeSet {
                 exe,
                 args,
                 log,
+                process: None,
+                restarts: 0,
+            };
+            s.spawn(&opts.bin)?;
+            nodes.push(s);
+        }
+        if let Some(port) = opts.view {
+            let mut s = Supervised {
+                exe: "reskill_view",
+                args: vec!["--port".into(), port.to_string()],
+                log: opts.logs.join("reskill_view.log"),
                 process: None,
                 restarts: 0,
             };

@@ -451,14 +451,19 @@ mod tests {
         // use.
         let tools = ["/move_base_simple/goal", "/clicked_point", "/initialpose"];
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/view");
-        for file in ["foxglove-layout.json", "reskill.rviz"] {
+        // The Foxglove layout's topics are served by `reskill view` too.
+        for (file, served) in [
+            ("foxglove-layout.json", &crate::view::TOPICS[..]),
+            ("reskill.rviz", &recorded[..]),
+        ] {
             let text = std::fs::read_to_string(dir.join(file)).unwrap();
             let topics = named_topics(&text);
             assert!(topics.len() >= 6, "{file}: {topics:?}");
             for t in &topics {
                 assert!(
-                    recorded.contains(&t.as_str()) || tools.contains(&t.as_str()),
-                    "{file} names {t}, which reskill does not record"
+                    (served.contains(&t.as_str()) && recorded.contains(&t.as_str()))
+                        || tools.contains(&t.as_str()),
+                    "{file} names {t}, which reskill does not serve and record"
                 );
             }
             for t in [

@@ -6,14 +6,18 @@ and after the sim was killed mid-goal (launch restarts it); a tiny model trained
 /reskill/train_recoveries that the executor then runs with, without a restart; a corrupt model
 refused while the executor keeps its own; an episode recorded by `reskill record` and one by the
 goal's own bag (with the robot model, the frames and the markers a viewer draws), both replayed
-through the model; the trainer killed mid-training, restarted by
-launch, and a resume goal ending with the model of an uninterrupted run."""
+through the model; an episode seen live through launch's Foxglove WebSocket (--view); the
+trainer killed mid-training, restarted by launch, and a resume goal ending with the model of an
+uninterrupted run."""
 
 import json
 import math
 import os
 import signal
+import socket
+import struct
 import subprocess
+import threading
 import time
 
 import pytest
@@ -32,6 +36,7 @@ from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.serialization import deserialize_message, serialize_message
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
+from websockets.sync.client import connect
 
 from conftest import (BIN, DOMAINS, OTHER_DOMAIN, ROOT, child_of, peer, python, result_of, send,
                       start, wait_for)
@@ -42,6 +47,15 @@ DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 NOMINAL = ["ReachAndGraspHandle", "RotateHandle", "PullHandle"]
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+VIEW_PORT = free_port()
 NODES = ["reskill_sim", "reskill_state_estimator", "reskill_precondition_monitor",
          "reskill_failure_classifier", "reskill_skill_executor", "reskill_recovery_trainer"]
 
@@ -53,9 +67,10 @@ def work(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def launch(ros_domain, work):
-    """`reskill launch` with no model, the sim in lockstep (config/evaluation.yaml)."""
+    """`reskill launch` with no model, the sim in lockstep (config/evaluation.yaml), serving the
+    view to Foxglove on VIEW_PORT."""
     p = start([str(BIN / "reskill"), "launch", "--logs", str(work / "logs"), "--params",
-               str(ROOT / "config" / "evaluation.yaml")], ros_domain,
+               str(ROOT / "config" / "evaluation.yaml"), "--view", str(VIEW_PORT)], ros_domain,
               stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     line = p.stdout.readline()
     assert "up and matched" in line and "no model loaded" in line, line
@@ -524,6 +539,46 @@ def the_bag_holds_the_scene_a_viewer_draws(bag, result):
             "believed_handle"} <= frames, frames
     assert marker_frames and marker_frames <= frames, marker_frames - frames
     assert waypoints == list(result.skills), waypoints
+
+
+def test_launch_serves_an_episode_live_to_foxglove(rcl, executor, trained):
+    """`reskill launch --view PORT`: a client of the Foxglove WebSocket sees an episode as it
+    runs: the waypoints of every skill, named as the result names them, and the preconditions'
+    lines."""
+    with_model(rcl, trained)
+    wanted = ["/reskill/markers/waypoints", "/reskill/markers/preconditions"]
+    with connect(f"ws://127.0.0.1:{VIEW_PORT}", subprotocols=["foxglove.sdk.v1"],
+                 open_timeout=10) as ws:
+        channels = {}
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not set(wanted) <= set(channels):
+            m = ws.recv(timeout=10)
+            if isinstance(m, str) and json.loads(m)["op"] == "advertise":
+                channels.update({c["topic"]: c["id"] for c in json.loads(m)["channels"]})
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": i, "channelId": channels[t]} for i, t in enumerate(wanted)]}))
+        got, done = [], threading.Event()
+
+        def listen():
+            while not done.is_set():
+                try:
+                    m = ws.recv(timeout=0.2)
+                except TimeoutError:
+                    continue
+                if isinstance(m, bytes) and m[0] == 1:
+                    got.append((struct.unpack_from("<I", m, 1)[0], m[13:]))
+        listener = threading.Thread(target=listen)
+        listener.start()
+        r = result_of(rcl, send(rcl, executor, task("learned", sigma=0.02, episode=5)))
+        time.sleep(1.0)
+        done.set()
+        listener.join()
+    assert r.status == 4, r.result.message
+    labels = [m.text for sub, data in got if sub == 0
+              for m in deserialize_message(data, MarkerArray).markers if m.type == 9]
+    assert labels == list(r.result.skills), labels
+    lines = [deserialize_message(data, MarkerArray) for sub, data in got if sub == 1]
+    assert lines and all(len(a.markers) == 5 for a in lines), len(lines)
 
 
 def test_the_trainer_killed_mid_training_is_restarted_and_resume_ends_with_the_same_model(

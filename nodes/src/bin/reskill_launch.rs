@@ -57,6 +57,10 @@ struct Args {
     /// franka_ros2's state topics, a controller on the equilibrium pose, the handle detector).
     #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
     wait: f64,
+    /// Also serve what a viewer draws to the Foxglove app on this port (reskill view, on
+    /// 127.0.0.1): open ws://127.0.0.1:PORT in Foxglove.
+    #[arg(long, value_name = "PORT")]
+    view: Option<u16>,
 }
 
 fn positive_seconds(s: &str) -> Result<f64, String> {
@@ -94,6 +98,7 @@ fn run(args: Args, stop: &AtomicBool) -> anyhow::Result<()> {
         logs: args.logs.clone(),
         train: args.train.clone(),
         evaluate: args.evaluate.then_some((args.seeds, args.episodes)),
+        view: args.view,
         bin,
     };
     anyhow::ensure!(
