@@ -2,6 +2,7 @@
 node to talk to it. Each test module gets its own domain, so modules can run in parallel."""
 
 import ctypes
+import json
 import os
 import pathlib
 import signal
@@ -158,3 +159,16 @@ def result_of(rcl, handle, timeout=120):
     r = handle.get_result_async()
     wait_for(r.done, timeout, "task result", spin=rcl)
     return r.result()
+
+
+def foxglove_channels(ws, topics, timeout=10.0):
+    """The channels a Foxglove WebSocket server (`ws`, connected) advertises, by topic, once
+    every one of `topics` is among them."""
+    channels = {}
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not set(topics) <= set(channels):
+        m = ws.recv(timeout=timeout)
+        if isinstance(m, str) and json.loads(m)["op"] == "advertise":
+            channels.update({c["topic"]: c for c in json.loads(m)["channels"]})
+    assert set(topics) <= set(channels), sorted(channels)
+    return channels

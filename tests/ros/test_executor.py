@@ -38,8 +38,8 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 from websockets.sync.client import connect
 
-from conftest import (BIN, DOMAINS, OTHER_DOMAIN, ROOT, child_of, peer, python, result_of, send,
-                      start, wait_for)
+from conftest import (BIN, DOMAINS, OTHER_DOMAIN, ROOT, child_of, foxglove_channels, peer, python,
+                      result_of, send, start, wait_for)
 
 TINY = str(ROOT / "tests" / "data" / "train-tiny.yaml")
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -549,14 +549,9 @@ def test_launch_serves_an_episode_live_to_foxglove(rcl, executor, trained):
     wanted = ["/reskill/markers/waypoints", "/reskill/markers/preconditions"]
     with connect(f"ws://127.0.0.1:{VIEW_PORT}", subprotocols=["foxglove.sdk.v1"],
                  open_timeout=10) as ws:
-        channels = {}
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and not set(wanted) <= set(channels):
-            m = ws.recv(timeout=10)
-            if isinstance(m, str) and json.loads(m)["op"] == "advertise":
-                channels.update({c["topic"]: c["id"] for c in json.loads(m)["channels"]})
+        channels = foxglove_channels(ws, wanted)
         ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-            {"id": i, "channelId": channels[t]} for i, t in enumerate(wanted)]}))
+            {"id": i, "channelId": channels[t]["id"]} for i, t in enumerate(wanted)]}))
         got, done = [], threading.Event()
 
         def listen():

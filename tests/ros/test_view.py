@@ -18,7 +18,7 @@ from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from conftest import BIN, Sim, start
+from conftest import BIN, Sim, foxglove_channels, start
 
 TYPES = {"/tf": TFMessage, "/tf_static": TFMessage, "/robot_description": String,
          "/reskill/markers/door": MarkerArray}
@@ -43,14 +43,7 @@ def view(ros_domain):
 def test_a_foxglove_client_gets_the_scene_in_cdr_with_its_definitions(view):
     with connect(f"ws://127.0.0.1:{view}", subprotocols=["foxglove.sdk.v1"],
                  open_timeout=10) as ws:
-        channels = {}
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and not set(TYPES) <= set(channels):
-            m = ws.recv(timeout=10)
-            if isinstance(m, str) and json.loads(m)["op"] == "advertise":
-                for c in json.loads(m)["channels"]:
-                    channels[c["topic"]] = c
-        assert set(TYPES) <= set(channels), sorted(channels)
+        channels = foxglove_channels(ws, TYPES)
         for topic, c in channels.items():
             assert (c["encoding"], c["schemaEncoding"]) == ("cdr", "ros2msg"), c
         tf = channels["/tf"]
