@@ -17,6 +17,7 @@ import pathlib
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import rclpy
@@ -58,7 +59,9 @@ def main():
         rclpy.init()
         node = rclpy.create_node("reskill_fuzz_bench")
         before = children(launch.pid)
-        storm = Fuzzer(node, args.seed).run(args.count, args.seconds, args.rate)
+        with tempfile.TemporaryDirectory() as record:
+            storm = Fuzzer(node, args.seed).run(args.count, args.seconds,
+                                                pathlib.Path(record) / "storm.mcap", args.rate)
         after = children(launch.pid)
         client = ActionClient(node, ExecuteTask, "/reskill/execute_task")
         assert client.wait_for_server(timeout_sec=20)

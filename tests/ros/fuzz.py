@@ -7,18 +7,27 @@ phase of current poses off the joint states while a task starts and is cancelled
 `Fuzzer.run` sends them, bounded in count and time, and returns what came of them; `Storm.problems`
 lists every broken promise: an input left unanswered, a refusal without a reason, an equilibrium
 pose of the executor outside its workspace box or faster than its speed limit, the arm leaving
-the Panda's reach. `tests/ros/test_fuzz.py` runs it at a small size and then checks that every
-node still runs and a normal goal succeeds; `benches/fuzz.py` runs it at a large one."""
+the Panda's reach. Those two are judged from a bag that `reskill record` writes of the sim's TCP
+and the equilibrium poses during the storm: the lockstep sim sends thousands of samples a second,
+more than an rclpy callback takes, and a reader that falls behind loses them for good (a silent
+reader stops holding a reliable writer). `tests/ros/test_fuzz.py` runs it at a small size and
+then checks that every node still runs and a normal goal succeeds; `benches/fuzz.py` runs it at a
+large one."""
 
 import bisect
 import math
+import os
 import random
+import signal
 import struct
+import subprocess
 import time
 import uuid
 from collections import Counter
 
 import rclpy
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 from rclpy.action import ActionClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -33,6 +42,8 @@ from reskill_msgs.msg import Belief, FailureMode, ModelInfo, SkillEvent, Symboli
 from reskill_msgs.srv import ClassifyFailure, LoadModel, ResetEpisode
 from sensor_msgs.msg import JointState
 
+from conftest import BIN, start
+
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -45,6 +56,9 @@ STRATEGIES = ["learned", "learned+heuristics", "retry", "recover-to-prev", "reco
               "learned-to-prev", "learned-to-start", "no-recovery", "open-loop"]
 # The Panda's reach from its shoulder (nodes/src/sim/mod.rs), which the TCP never leaves.
 SHOULDER_Z, REACH = 0.333, 0.9
+# The oldest sample of the sim's TCP that still tells where the arm was at a target's instant
+# (s): two of its steps at 100 Hz.
+TCP_KNOWN = 0.02
 NASTY = [math.nan, math.inf, -math.inf, 1e308, -1e308, -1.0, 0.0, 5e-324, 1e9, -1e9]
 TEXTS = ["", " ", "x" * 70000, "ünïcødé ✓", "../../../etc/passwd", "/nonexistent/model.json",
          "learned", "lever2", "panda_link0", "\t\n", "relative/name", "/reskill/model"]
@@ -59,7 +73,8 @@ class Storm:
         self.accepted = Counter()   # goals and parameters taken
         self.problems = []          # broken promises, each a sentence
         self.disagreeing = 0        # current poses sent off the joint states during a task
-        self.commands = 0           # the executor's equilibrium poses seen
+        self.commands = 0           # the executor's equilibrium poses recorded
+        self.tcps = 0               # the sim's current poses recorded
         self.largest_step = 0.0     # m between two of them
         self.elapsed = 0.0
 
@@ -73,6 +88,7 @@ class Storm:
                 "accepted": dict(sorted(self.accepted.items())),
                 "disagreeing current poses": self.disagreeing,
                 "executor commands": self.commands,
+                "sim TCPs recorded": self.tcps,
                 "largest executor step (m)": round(self.largest_step, 4),
                 "seconds": round(self.elapsed, 1), "problems": self.problems}
 
@@ -113,9 +129,9 @@ class Fuzzer:
         self.tcp = [0.4, 0.0, 0.4]
         self.joints = [0.0] * 7
         self.own_stamps = set()   # (sec, nanosec) of every stamp this fuzzer sent
-        self.own_poses = set()    # `pose_key` of its equilibrium poses
-        self.executor_poses = []  # (stamp s, [x, y, z]) of everyone else's
-        self.tcps = []            # (stamp s, [x, y, z]) of the sim's current poses
+        self.own_poses = set()    # `pose_key` of its equilibrium and current poses
+        self.executor_poses = []  # (stamp s, [x, y, z]) of everyone else's, from the bag
+        self.tcps = []            # (stamp s, [x, y, z]) of the sim's current poses, from the bag
         self.rosout = []
         self.pending = []         # (kind, future, check)
         self.goals = []           # (kind, goal response future, the goal in brief)
@@ -163,7 +179,6 @@ class Fuzzer:
                         for k, a in self.actions.items()}
         n.create_subscription(JointState, "/franka/joint_states", self.on_joints, RELIABLE)
         n.create_subscription(PoseStamped, CURRENT_POSE, self.on_tcp, RELIABLE)
-        n.create_subscription(PoseStamped, EQUILIBRIUM, self.on_equilibrium, RELIABLE)
         n.create_subscription(Log, "/rosout", self.rosout.append,
                               QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
 
@@ -176,27 +191,53 @@ class Fuzzer:
             self.now_s = max(self.now_s, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)
 
     def on_tcp(self, m):
-        p = m.pose.position
-        key = (m.header.stamp.sec, m.header.stamp.nanosec)
-        if key in self.own_stamps:
-            return
-        self.tcp = [p.x, p.y, p.z]
-        self.tcps.append((key[0] + key[1] * 1e-9, self.tcp))
-        if math.dist([p.x, p.y, p.z], [0.0, 0.0, SHOULDER_Z]) > REACH or p.z < 0.0:
-            self.storm.problem(f"the TCP left the Panda's reach: [{p.x:.3f}, {p.y:.3f}, {p.z:.3f}]")
+        """Where the arm is, near enough for the junk "TCP held" (this callback may lag)."""
+        if (m.header.stamp.sec, m.header.stamp.nanosec) not in self.own_stamps:
+            p = m.pose.position
+            self.tcp = [p.x, p.y, p.z]
 
-    def on_equilibrium(self, m):
-        p = m.pose.position
-        if self.pose_key(m) in self.own_poses:
-            return
-        self.executor_poses.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
-                                    [p.x, p.y, p.z]))
+    def record(self, bag):
+        """Starts `reskill record` of the sim's TCP and the equilibrium poses into `bag`, and
+        waits until it subscribes to both."""
+        topics = [CURRENT_POSE, EQUILIBRIUM]
+        recorder = start([str(BIN / "reskill"), "record", "--out", str(bag), "--topics",
+                          ",".join(topics)], os.environ["ROS_DOMAIN_ID"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 30
+        while not all(any(i.node_name == "reskill_record"
+                          for i in self.node.get_subscriptions_info_by_topic(t)) for t in topics):
+            assert recorder.poll() is None, recorder.stderr.read()
+            assert time.monotonic() < deadline, "reskill record did not subscribe in 30 s"
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        return recorder
+
+    def read_record(self, recorder, bag):
+        """Stops the recorder and takes the sim's TCPs and everyone else's equilibrium poses."""
+        recorder.send_signal(signal.SIGINT)
+        _, err = recorder.communicate(timeout=30)
+        assert recorder.returncode == 0, err
+        with open(bag, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for _, channel, _, m in reader.iter_decoded_messages(topics=[CURRENT_POSE,
+                                                                         EQUILIBRIUM]):
+                t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                p = m.pose.position
+                if self.pose_key(m) in self.own_poses:
+                    continue
+                if channel.topic == EQUILIBRIUM:
+                    self.executor_poses.append((t, [p.x, p.y, p.z]))
+                else:
+                    self.tcps.append((t, [p.x, p.y, p.z]))
+                    if math.dist([p.x, p.y, p.z], [0.0, 0.0, SHOULDER_Z]) > REACH or p.z < 0.0:
+                        self.storm.problem("the TCP left the Panda's reach: "
+                                           f"[{p.x:.3f}, {p.y:.3f}, {p.z:.3f}]")
 
     @staticmethod
     def pose_key(m):
-        """What tells an equilibrium pose apart, as bytes (NaN is not equal to itself)."""
-        p = m.pose.position
-        return (m.header.stamp.sec, m.header.stamp.nanosec, struct.pack("3d", p.x, p.y, p.z))
+        """What tells a PoseStamped apart in the bag, as bytes (NaN is not equal to itself): not
+        its stamp, which the recorder's stamp type writes normalised (nanosec < 10^9)."""
+        p, o = m.pose.position, m.pose.orientation
+        return m.header.frame_id, struct.pack("7d", p.x, p.y, p.z, o.x, o.y, o.z, o.w)
 
     # --- inputs -------------------------------------------------------------------------------
 
@@ -233,8 +274,7 @@ class Fuzzer:
         if topic in (EQUILIBRIUM, CURRENT_POSE):
             m = PoseStamped(header=self.header())
             self.pose(m)
-            if topic == EQUILIBRIUM:
-                self.own_poses.add(self.pose_key(m))
+            self.own_poses.add(self.pose_key(m))
         elif topic.endswith("joint_states"):
             m = JointState(header=self.header(""))
             arm = topic == "/franka/joint_states"
@@ -432,6 +472,7 @@ class Fuzzer:
             p = m.pose.position
             p.x, p.y, p.z = (c + self.disagreeing_rng.choice([-0.3, 0.3, 1.0]) for c in self.tcp)
             m.pose.orientation.x = 1.0
+            self.own_poses.add(self.pose_key(m))
             self.pub[CURRENT_POSE].publish(m)
             self.storm.disagreeing += 1
             self.spin(0.005)
@@ -485,12 +526,14 @@ class Fuzzer:
         assert f.done(), f"no answer from {client.srv_name} in {timeout} s"
         return f.result()
 
-    def run(self, count, seconds, rate=200.0):
+    def run(self, count, seconds, bag, rate=200.0):
         """Sends `count` inputs at about `rate` a second, within `seconds`; then waits for every
-        answer and result, cancels what still runs, puts the parameters back and checks."""
-        start = time.monotonic()
+        answer and result, cancels what still runs, puts the parameters back and checks, with
+        the commands and the TCP recorded meanwhile into `bag`."""
+        began = time.monotonic()
         for a in self.actions.values():
             assert a.wait_for_server(timeout_sec=20), f"{a._action_name} not served"
+        recorder = self.record(bag)
         self.save_parameters()
         self.spin(0.5)
         self.send_disagreeing_poses(2.0)
@@ -498,15 +541,16 @@ class Fuzzer:
                    (self.send_goal, 2), (self.send_cancel, 1)]
         weights = [w for _, w in senders]
         for i in range(count):
-            if time.monotonic() - start > seconds:
+            if time.monotonic() - began > seconds:
                 break
             self.rng.choices(senders, weights)[0][0]()
             self.spin(1.0 / rate)
-        self.settle(start + seconds + 60)
+        self.settle(began + seconds + 60)
         self.node.destroy_publisher(self.model_pub)
         self.restore_parameters()
+        self.read_record(recorder, bag)
         self.check_commands()
-        self.storm.elapsed = time.monotonic() - start
+        self.storm.elapsed = time.monotonic() - began
         return self.storm
 
     def settle(self, deadline):
@@ -563,18 +607,20 @@ class Fuzzer:
         lo, hi = ex["workspace_min"].double_array_value, ex["workspace_max"].double_array_value
         speed = ex["max_speed"].double_value
         self.storm.commands = len(self.executor_poses)
+        self.storm.tcps = len(self.tcps)
         for t, p in self.executor_poses:
             if not all(lo[k] - 1e-6 <= p[k] <= hi[k] + 1e-6 for k in range(3)):
                 self.storm.problem(f"the executor commanded {p} outside its box {lo}..{hi}")
         # A held target is sent again every period: a step is measured from the last target
         # that differed, over the robot time since it was set.
         # The TCP at a target's instant: the sim's latest pose stamped by then (by stamp, not by
-        # arrival: one topic's samples may come after another's).
+        # arrival: one topic's samples may come after another's), if it is that recent.
         self.tcps.sort()
         stamps = [t for t, _ in self.tcps]
 
         def tcp_at(t):
-            return self.tcps[max(bisect.bisect_right(stamps, t) - 1, 0)][1] if stamps else [0] * 3
+            k = bisect.bisect_right(stamps, t) - 1
+            return self.tcps[k][1] if k >= 0 and t - stamps[k] <= TCP_KNOWN else None
 
         t0, p0 = self.executor_poses[0] if self.executor_poses else (0.0, None)
         for t1, p1 in self.executor_poses[1:]:
@@ -586,9 +632,18 @@ class Fuzzer:
             # at least a 50 Hz period and at most 0.1 s (MAX_COMMAND_DT_NS). The executor takes
             # a current pose that agrees with the joint states within 1 cm (POSE_AGREEMENT):
             # one the fuzzer sent as the TCP held may be that far off.
-            step = min(math.dist(p0, p1), math.dist(tcp_at(t1), p1))
+            step = math.dist(p0, p1)
+            reach = speed * min(max(t1 - t0, 0.02), 0.1) + 0.012
+            if step > reach:
+                tcp = tcp_at(t1)
+                if tcp is None:
+                    self.storm.problem(f"no TCP of the sim recorded by {t1:.3f} s, where the "
+                                       f"executor's target moved {step:.3f} m")
+                    t0, p0 = t1, p1
+                    continue
+                step = min(step, math.dist(tcp, p1))
             self.storm.largest_step = max(self.storm.largest_step, step)
-            if step > speed * min(max(t1 - t0, 0.02), 0.1) + 0.012:
+            if step > reach:
                 self.storm.problem(f"the executor's target jumped {step:.3f} m in "
                                    f"{t1 - t0:.4f} s (max_speed {speed} m/s)")
             t0, p0 = t1, p1

@@ -40,9 +40,10 @@ def rcl(launch):
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_a_storm_of_bad_input_breaks_nothing_and_a_normal_goal_then_succeeds(rcl, launch,
-                                                                           executor, seed):
+                                                                           executor, seed,
+                                                                           tmp_path):
     pids = {exe: wait_for(lambda: child_of(launch.pid, exe), 20, exe) for exe in NODES}
-    storm = Fuzzer(rcl, seed).run(count=400, seconds=60, rate=100)
+    storm = Fuzzer(rcl, seed).run(count=400, seconds=60, bag=tmp_path / "storm.mcap", rate=100)
     summary = storm.summary()
     assert not storm.problems, summary
     assert summary["inputs"] >= 300, summary
@@ -53,6 +54,7 @@ def test_a_storm_of_bad_input_breaks_nothing_and_a_normal_goal_then_succeeds(rcl
     assert storm.refused["goal gripper move"] + storm.refused["goal gripper grasp"] > 0, summary
     # The current poses sent off the joint states while a task ran moved none of its targets.
     assert summary["disagreeing current poses"] > 100 and summary["executor commands"] > 0, summary
+    assert summary["sim TCPs recorded"] > summary["executor commands"], summary
     assert {exe: child_of(launch.pid, exe) for exe in NODES} == pids, "a node was restarted"
     # An episode the nominal skills open with an exact estimate, from a fresh reset.
     goal = ExecuteTask.Goal(strategy="learned", reset=True, seed=7, episode=6, sigma=0.0)
