@@ -1,8 +1,10 @@
 //! The model's skill graph drawn as the paper's Fig. 1: the preconditions rho_0..rho_k (rho_k the
 //! goal) in a row with the nominal skills between them, the failure modes below with their sizes,
 //! the nominal skills' failures into them, and each recovery edge with its success q and the
-//! REPS queries it got (a hand-engineered edge, dashed, with its name); the recovery value
-//! iteration chooses per failure mode is drawn bold. As SVG, and as DOT for Graphviz users.
+//! REPS queries it got (a hand-engineered edge, dashed, with its name; in the SVG, a table under
+//! the failure modes lists them, since the curves of one mode would cover each other's labels);
+//! the recovery value iteration chooses per failure mode is drawn bold. As SVG, and as DOT for
+//! Graphviz users.
 
 use crate::method::graph::{Edge, Values};
 use crate::method::train::TrainingState;
@@ -146,6 +148,11 @@ const MODE_Y: f64 = 330.0;
 const STEP: f64 = 230.0;
 const LEFT: f64 = 110.0;
 const RADIUS: f64 = 30.0;
+/// Baseline of the first row of the table of recoveries, below the failure modes, the rows'
+/// spacing, and the width of a column (the longest entry, "rho0 recover-to-start q 1.00").
+const TABLE_Y: f64 = MODE_Y + 60.0;
+const TABLE_LINE: f64 = 14.0;
+const TABLE_COLUMN: f64 = 190.0;
 
 /// The graph as an SVG picture: preconditions in a row at the top, failure modes below.
 pub fn svg(state: &TrainingState, values: &Values) -> String {
@@ -162,8 +169,27 @@ pub fn svg(state: &TrainingState, values: &Values) -> String {
             LEFT + (width - 2.0 * LEFT) * m as f64 / (modes - 1) as f64
         }
     };
+    let name = |j: usize| {
+        if j + 1 == n {
+            "goal".to_string()
+        } else {
+            format!("rho{j}")
+        }
+    };
+    let recoveries = p.recoveries();
+    // The table's columns after each mode's name, and the lines each mode's recoveries take.
+    let table_x = LEFT / 2.0 + 28.0;
+    let columns = (((width - LEFT / 2.0 - table_x) / TABLE_COLUMN).floor() as usize).max(1);
+    let lines: Vec<usize> = (0..modes)
+        .map(|m| {
+            let k = recoveries.iter().filter(|r| r.mode == m).count();
+            k.div_ceil(columns).max(1)
+        })
+        .collect();
+    let height =
+        (TABLE_Y + TABLE_LINE * (lines.iter().sum::<usize>().max(1) - 1) as f64 + 16.0).round();
     let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width}\" height=\"420\" font-family=\"sans-serif\" font-size=\"11\">\n\
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width}\" height=\"{height}\" font-family=\"sans-serif\" font-size=\"11\">\n\
          <defs><marker id=\"arrow\" viewBox=\"0 0 10 10\" refX=\"10\" refY=\"5\" markerUnits=\"userSpaceOnUse\" markerWidth=\"10\" markerHeight=\"10\" orient=\"auto\"><path d=\"M0,0 L10,5 L0,10 z\"/></marker></defs>\n\
          <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
          <text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"14\">skill graph: VoF {:.2} after {} REPS queries; bold: the recovery value iteration chooses; dashed: hand-engineered</text>\n",
@@ -181,7 +207,7 @@ pub fn svg(state: &TrainingState, values: &Values) -> String {
             0.5 + 2.0 * pr
         ));
     }
-    for r in p.recoveries() {
+    for r in &recoveries {
         let (m, j, said) = (r.mode, r.target, &r.label);
         let (x0, y0, x1, y1) = (mode_x(m), MODE_Y - 18.0, rho_x(j), ROW_Y + RADIUS);
         // Bend each edge sideways by its target (a hand-engineered one the other way), so the
@@ -232,11 +258,7 @@ pub fn svg(state: &TrainingState, values: &Values) -> String {
         ));
     }
     for j in 0..n {
-        let label = if j + 1 == n {
-            "goal".to_string()
-        } else {
-            format!("rho{j}")
-        };
+        let label = name(j);
         s.push_str(&format!(
             "<circle class=\"precondition\" cx=\"{:.1}\" cy=\"{ROW_Y}\" r=\"{RADIUS}\" fill=\"#e5f0fa\" stroke=\"black\"/>\n\
              <text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{label}</text>\n\
@@ -262,6 +284,34 @@ pub fn svg(state: &TrainingState, values: &Values) -> String {
             MODE_Y + 12.0,
             values.failure_mode.get(m).copied().unwrap_or(f64::NAN)
         ));
+    }
+    // The curves name only the chosen recoveries: here is every one, with its q and queries.
+    s.push_str(&format!(
+        "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"10\" fill=\"#555\">recoveries by failure mode, to where, with their q and REPS queries (a hand-engineered one with its name); bold: chosen</text>\n",
+        LEFT / 2.0,
+        TABLE_Y - TABLE_LINE - 2.0
+    ));
+    let mut y = TABLE_Y;
+    for (m, lines) in lines.iter().enumerate() {
+        s.push_str(&format!(
+            "<text class=\"recovery-table\" x=\"{:.1}\" y=\"{y:.1}\" font-size=\"10\">f{m}:</text>\n",
+            LEFT / 2.0
+        ));
+        for (k, r) in recoveries.iter().filter(|r| r.mode == m).enumerate() {
+            let style = if r.chosen {
+                " font-weight=\"bold\" fill=\"#1f77b4\""
+            } else {
+                ""
+            };
+            s.push_str(&format!(
+                "<text class=\"recovery-entry\" x=\"{:.1}\" y=\"{:.1}\" font-size=\"10\"{style}>{} {}</text>\n",
+                table_x + TABLE_COLUMN * (k % columns) as f64,
+                y + TABLE_LINE * (k / columns) as f64,
+                name(r.target),
+                r.label
+            ));
+        }
+        y += TABLE_LINE * *lines as f64;
     }
     s.push_str("</svg>\n");
     s
@@ -306,6 +356,33 @@ mod tests {
         );
         assert_eq!(svg.matches("class=\"recovery\"").count(), edges);
         assert_eq!(svg.matches("stroke-width=\"3\"").count(), chosen);
+        // The table names every recovery, the chosen ones bold, and their queries add up to the
+        // training log.
+        assert_eq!(
+            svg.matches("class=\"recovery-table\"").count(),
+            g.failure_modes()
+        );
+        let entries: Vec<&str> = svg
+            .lines()
+            .filter(|l| l.contains("class=\"recovery-entry\""))
+            .collect();
+        assert_eq!(entries.len(), edges);
+        assert_eq!(
+            entries
+                .iter()
+                .filter(|l| l.contains("font-weight=\"bold\""))
+                .count(),
+            chosen
+        );
+        let table_queries: usize = entries
+            .iter()
+            .filter_map(|l| l.strip_suffix("</text>"))
+            .filter_map(|t| t.rsplit_once(", "))
+            .filter_map(|(_, t)| t.split_once(' '))
+            .filter_map(|(k, word)| ["query", "queries"].contains(&word).then_some(k))
+            .filter_map(|k| k.parse::<usize>().ok())
+            .sum();
+        assert_eq!(table_queries, state.log.len());
         assert_eq!(svg.matches("class=\"nominal\"").count(), skills);
         // Well formed as far as the elements go: every opened element is closed.
         assert_eq!(svg.matches("</path>").count(), edges);
