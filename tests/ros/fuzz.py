@@ -211,11 +211,8 @@ class Fuzzer:
             rclpy.spin_once(self.node, timeout_sec=0.05)
         return recorder
 
-    def read_record(self, recorder, bag):
-        """Stops the recorder and takes the sim's TCPs and everyone else's equilibrium poses."""
-        recorder.send_signal(signal.SIGINT)
-        _, err = recorder.communicate(timeout=30)
-        assert recorder.returncode == 0, err
+    def read_record(self, bag):
+        """Takes the sim's TCPs and everyone else's equilibrium poses from the recorded bag."""
         with open(bag, "rb") as f:
             reader = make_reader(f, decoder_factories=[DecoderFactory()])
             for _, channel, _, m in reader.iter_decoded_messages(topics=[CURRENT_POSE,
@@ -534,21 +531,26 @@ class Fuzzer:
         for a in self.actions.values():
             assert a.wait_for_server(timeout_sec=20), f"{a._action_name} not served"
         recorder = self.record(bag)
-        self.save_parameters()
-        self.spin(0.5)
-        self.send_disagreeing_poses(2.0)
-        senders = [(self.send_topic, 10), (self.send_model, 1), (self.send_request, 4),
-                   (self.send_goal, 2), (self.send_cancel, 1)]
-        weights = [w for _, w in senders]
-        for i in range(count):
-            if time.monotonic() - began > seconds:
-                break
-            self.rng.choices(senders, weights)[0][0]()
-            self.spin(1.0 / rate)
-        self.settle(began + seconds + 60)
-        self.node.destroy_publisher(self.model_pub)
-        self.restore_parameters()
-        self.read_record(recorder, bag)
+        try:
+            self.save_parameters()
+            self.spin(0.5)
+            self.send_disagreeing_poses(2.0)
+            senders = [(self.send_topic, 10), (self.send_model, 1), (self.send_request, 4),
+                       (self.send_goal, 2), (self.send_cancel, 1)]
+            weights = [w for _, w in senders]
+            for i in range(count):
+                if time.monotonic() - began > seconds:
+                    break
+                self.rng.choices(senders, weights)[0][0]()
+                self.spin(1.0 / rate)
+            self.settle(began + seconds + 60)
+            self.node.destroy_publisher(self.model_pub)
+            self.restore_parameters()
+        finally:
+            recorder.send_signal(signal.SIGINT)
+            _, err = recorder.communicate(timeout=30)
+        assert recorder.returncode == 0, err
+        self.read_record(bag)
         self.check_commands()
         self.storm.elapsed = time.monotonic() - began
         return self.storm
