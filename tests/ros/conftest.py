@@ -161,6 +161,12 @@ def result_of(rcl, handle, timeout=120):
     return r.result()
 
 
+def recording(rcl, topics):
+    """Whether `reskill record` has a subscription on every topic in the graph."""
+    return all(any(i.node_name == "reskill_record" for i in rcl.get_subscriptions_info_by_topic(t))
+               for t in topics)
+
+
 def foxglove_channels(ws, topics, timeout=10.0):
     """The channels a Foxglove WebSocket server (`ws`, connected) advertises, by topic, once
     every one of `topics` is among them."""

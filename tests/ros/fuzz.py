@@ -42,7 +42,7 @@ from reskill_msgs.msg import Belief, FailureMode, ModelInfo, SkillEvent, Symboli
 from reskill_msgs.srv import ClassifyFailure, LoadModel, ResetEpisode
 from sensor_msgs.msg import JointState
 
-from conftest import BIN, start
+from conftest import BIN, recording, start
 
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -204,8 +204,7 @@ class Fuzzer:
                           ",".join(topics)], os.environ["ROS_DOMAIN_ID"],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         deadline = time.monotonic() + 30
-        while not all(any(i.node_name == "reskill_record"
-                          for i in self.node.get_subscriptions_info_by_topic(t)) for t in topics):
+        while not recording(self.node, topics):
             assert recorder.poll() is None, recorder.stderr.read()
             assert time.monotonic() < deadline, "reskill record did not subscribe in 30 s"
             rclpy.spin_once(self.node, timeout_sec=0.05)

@@ -39,7 +39,7 @@ from visualization_msgs.msg import MarkerArray
 from websockets.sync.client import connect
 
 from conftest import (BIN, DOMAINS, OTHER_DOMAIN, ROOT, child_of, foxglove_channels, peer, python,
-                      result_of, send, start, wait_for)
+                      recording, result_of, send, start, wait_for)
 
 TINY = str(ROOT / "tests" / "data" / "train-tiny.yaml")
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -379,12 +379,6 @@ def test_a_corrupt_model_is_refused_and_the_executor_keeps_its_model(rcl, execut
         rcl.destroy_subscription(x)
     rcl.destroy_publisher(pub)
     rcl.destroy_client(load)
-
-
-def recording(rcl, topics):
-    """Whether `reskill record` has a subscription on every topic in the graph."""
-    return all(any(i.node_name == "reskill_record" for i in rcl.get_subscriptions_info_by_topic(t))
-               for t in topics)
 
 
 def test_a_recorded_episode_replays_through_its_model_to_the_same_judgements(
