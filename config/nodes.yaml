@@ -93,6 +93,7 @@ reskill_recovery_trainer:
     model: ""                      # a model file to announce at start; empty: none
     scene: ""
     skills: ""
+    ray: ""                        # a Ray cluster's head (host:port) to train on; empty: this machine
     action: /reskill/train_recoveries
     load_model_service: /reskill/load_model
     draw_graph_service: /reskill/draw_skill_graph   # a model's skill graph, SVG or DOT

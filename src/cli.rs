@@ -41,6 +41,11 @@ pub struct EvaluateArgs {
     /// reskill.
     #[arg(long, value_name = "DIR")]
     pub bag: Option<PathBuf>,
+    /// Run the episodes on the Ray cluster at this address (host:port of its head), through the
+    /// reskill Python package's driver (RESKILL_PYTHON names its interpreter): the same result,
+    /// bit for bit.
+    #[arg(long, value_name = "ADDRESS", conflicts_with = "bag")]
+    pub ray: Option<String>,
     #[command(flatten)]
     pub task: ConfigArgs,
 }

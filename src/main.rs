@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use reskill::cli::{ConfigArgs, EvaluateArgs};
 use reskill::config::{ConfigError, SceneConfig};
+use reskill::farm::{Local, TaskFiles};
 use reskill::method::model::Model;
 use reskill::method::train::{self, AllocatorName, TrainConfig};
 use reskill::results::eval;
@@ -122,6 +123,11 @@ enum Command {
         /// Print the summary as one JSON object.
         #[arg(long)]
         json: bool,
+        /// Run the rollouts on the Ray cluster at this address (host:port of its head), through
+        /// the reskill Python package's driver (RESKILL_PYTHON names its interpreter): the same
+        /// model, byte for byte.
+        #[arg(long, value_name = "ADDRESS")]
+        ray: Option<String>,
         #[command(flatten)]
         task: ConfigArgs,
     },
@@ -256,20 +262,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             heuristic_edges,
             resume,
             json,
+            ray,
             task: task_args,
         } => {
-            let mut cfg = TrainConfig::load(&config).map_err(InputError::from)?;
-            if let Some(a) = allocator {
-                cfg.allocation.allocator = a;
-            }
-            if let Some(b) = budget {
-                cfg.allocation.budget = b;
-            }
-            if let Some(s) = seed {
-                cfg.seed = s;
-            }
-            cfg.graph.heuristic_edges |= heuristic_edges;
-            cfg.validate(&config).map_err(InputError::from)?;
+            let overrides = train::Overrides {
+                allocator,
+                budget,
+                seed,
+                heuristic_edges,
+            };
+            let cfg = TrainConfig::load_with(&config, &overrides).map_err(InputError::from)?;
             let task = task(&task_args, &cfg.handle)?;
             let bar = progress(cfg.allocation.budget as u64, json);
             bar.set_style(
@@ -281,26 +283,27 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             bar.set_message("(chaining preconditions, discovering failures)");
             let start = std::time::Instant::now();
             let mut timing = Vec::new();
-            let state = train::train(&task, &cfg, &out, resume, &mut |log, wall| {
+            let mut on_round = |log: &train::RoundLog, wall| {
                 bar.set_position(log.query as u64 + 1);
                 bar.set_message(format!("VoF {:.3}", log.vof));
                 timing.push(wall);
                 std::ops::ControlFlow::Continue(())
-            });
+            };
+            let state = match &ray {
+                Some(address) => {
+                    let files = TaskFiles::read(&task_args.scene, &task_args.skills, &cfg.handle)
+                        .map_err(InputError::from)?;
+                    reskill::ray::train(address, files, &cfg, &out, resume, &mut on_round)
+                }
+                None => train::train(&Local, &task, &cfg, &out, resume, &mut on_round),
+            };
             bar.finish_and_clear();
             let state = state?;
-            let summary = serde_json::json!({
-                "model": out,
-                "queries": state.log.len(),
-                "failure_modes": state.failure_modes.len(),
-                "failures": state.discovery.failures.len(),
-                "precondition_accuracy": state.chain.holdout_accuracy,
-                "initial_vof": state.initial_vof,
-                "vof": state.log.last().map_or(state.initial_vof, |l| l.vof),
-                "query_wall_s": timing,
-                "wall_s": start.elapsed().as_secs_f64(),
-                "peak_rss_mib": reskill::results::bench::process_usage().1,
-            });
+            let mut summary = state.summary();
+            summary["model"] = serde_json::json!(out);
+            summary["query_wall_s"] = serde_json::json!(timing);
+            summary["wall_s"] = serde_json::json!(start.elapsed().as_secs_f64());
+            summary["peak_rss_mib"] = serde_json::json!(reskill::results::bench::process_usage().1);
             if json {
                 println!("{summary}");
             } else {
@@ -356,6 +359,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             handle: name,
             json,
             bag: None,
+            ray,
             task: task_args,
         }) => {
             let model_file = model;
@@ -376,11 +380,29 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     model_file.display()
                 );
             }
-            let bar = progress((seeds * episodes * strategies.len()) as u64, json);
-            let result =
-                eval::evaluate(&task, &state, &strategies, seeds, episodes, &|| bar.inc(1));
-            bar.finish_and_clear();
-            let result = result?;
+            let result = match &ray {
+                Some(address) => {
+                    let files =
+                        TaskFiles::read(&task_args.scene, &task_args.skills, &task.handle.name)
+                            .map_err(InputError::from)?;
+                    reskill::ray::evaluate(
+                        address,
+                        files,
+                        &model_file,
+                        &strategies,
+                        seeds,
+                        episodes,
+                    )
+                    .map_err(|e| anyhow::anyhow!(e))?
+                }
+                None => {
+                    let bar = progress((seeds * episodes * strategies.len()) as u64, json);
+                    let result =
+                        eval::evaluate(&task, &state, &strategies, seeds, episodes, &|| bar.inc(1));
+                    bar.finish_and_clear();
+                    result?
+                }
+            };
             if json {
                 println!("{}", serde_json::to_string(&result)?);
             } else {

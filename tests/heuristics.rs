@@ -5,9 +5,10 @@ use nalgebra::Isometry3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use reskill::config::SceneConfig;
+use reskill::farm::Local;
 use reskill::method::heuristics;
 use reskill::method::precondition::{self, Chain};
-use reskill::method::train::TrainConfig;
+use reskill::method::train::{self, TrainConfig};
 use reskill::robot::hardware::Robot;
 use reskill::robot::sim::{DoorPlacement, Sim};
 use reskill::robot::skills::{CLOSED_BELOW, SkillSet};
@@ -69,7 +70,8 @@ fn chain(task: &Task) -> Chain {
     let tiny = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/train-tiny.yaml");
     let cfg = TrainConfig::load(&tiny).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    precondition::chain(task, &cfg.chaining, cfg.seed, &mut rng).unwrap()
+    let samples = train::chaining_samples(&Local, task, &cfg.chaining, cfg.seed).unwrap();
+    precondition::chain(task, &samples, &cfg.chaining, &mut rng).unwrap()
 }
 
 #[test]

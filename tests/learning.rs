@@ -5,6 +5,7 @@ mod common;
 
 use common::{assert_input_error, reskill};
 use reskill::config::SceneConfig;
+use reskill::farm::Local;
 use reskill::method::model::{Model, ModelError};
 use reskill::method::train::{self, TrainConfig};
 use reskill::results::bench::on_threads;
@@ -42,7 +43,7 @@ fn temp_dir(test: &str) -> PathBuf {
 fn checkpointed_training_continues_exactly() {
     let cfg = TrainConfig::load(&tiny()).unwrap();
     let task = task(&cfg);
-    let prepared = train::prepare(&task, &cfg).unwrap();
+    let prepared = train::prepare(&Local, &task, &cfg).unwrap();
     let mut straight = prepared.clone();
     assert_eq!(
         straight.chain.preconditions.len(),
@@ -54,7 +55,7 @@ fn checkpointed_training_continues_exactly() {
         assert!(!straight.members(m).is_empty(), "failure mode {m} is empty");
     }
     for _ in 0..cfg.allocation.budget {
-        train::run_query(&task, &mut straight).unwrap();
+        train::run_query(&Local, &task, &mut straight).unwrap();
     }
     assert_eq!(straight.log.len(), cfg.allocation.budget);
 
@@ -62,11 +63,11 @@ fn checkpointed_training_continues_exactly() {
     let dir = temp_dir("resume-lib");
     let ckpt = dir.join("m.json.ckpt");
     let mut resumed = prepared;
-    train::run_query(&task, &mut resumed).unwrap();
+    train::run_query(&Local, &task, &mut resumed).unwrap();
     Model::new(resumed, false).save(&ckpt).unwrap();
     let mut resumed = Model::load(&ckpt).unwrap().state;
     while resumed.log.len() < cfg.allocation.budget {
-        train::run_query(&task, &mut resumed).unwrap();
+        train::run_query(&Local, &task, &mut resumed).unwrap();
     }
     assert_eq!(
         serde_json::to_string(&straight).unwrap(),
@@ -334,7 +335,7 @@ fn bad_model_files_are_rejected_with_the_reason() {
     let dir = temp_dir("bad-model");
     let cfg = TrainConfig::load(&tiny()).unwrap();
     let task = task(&cfg);
-    let state = train::prepare(&task, &cfg).unwrap();
+    let state = train::prepare(&Local, &task, &cfg).unwrap();
     let good = dir.join("good.json");
     Model::new(state, true).save(&good).unwrap();
     let text = std::fs::read_to_string(&good).unwrap();
@@ -478,8 +479,8 @@ fn training_is_the_same_whatever_the_thread_count() {
     let task = task(&cfg);
     let run = |threads: usize| {
         on_threads(threads, || {
-            let mut state = train::prepare(&task, &cfg).unwrap();
-            train::run_query(&task, &mut state).unwrap();
+            let mut state = train::prepare(&Local, &task, &cfg).unwrap();
+            train::run_query(&Local, &task, &mut state).unwrap();
             serde_json::to_string(&state).unwrap()
         })
     };
@@ -497,7 +498,7 @@ fn learned_recovery_beats_no_recovery_and_open_loop() {
     // The shipped profiles' kNN, over each REPS solution's residual from its template.
     cfg.recovery.residuals = true;
     let task = task(&cfg);
-    let mut state = train::prepare(&task, &cfg).unwrap();
+    let mut state = train::prepare(&Local, &task, &cfg).unwrap();
     // Every failure mode has the three hand-engineered edges, each aimed where most of the
     // mode's failures say; recover-to-start, which needs nothing of the state, recovers from
     // most of them.
@@ -530,7 +531,7 @@ fn learned_recovery_beats_no_recovery_and_open_loop() {
         assert!(edges[0].q >= 0.8, "f{m}: {edges:?}");
     }
     for _ in 0..cfg.allocation.budget {
-        train::run_query(&task, &mut state).unwrap();
+        train::run_query(&Local, &task, &mut state).unwrap();
     }
     let run = |s: Strategy| eval::run_strategy(&task, &state, s, 2, 100, &|| {}).unwrap();
     let learned = run(Strategy::Learned);
@@ -566,7 +567,7 @@ fn learned_recovery_beats_no_recovery_and_open_loop() {
 fn strategies_are_paired_by_episode() {
     let cfg = TrainConfig::load(&tiny()).unwrap();
     let task = task(&cfg);
-    let state = train::prepare(&task, &cfg).unwrap();
+    let state = train::prepare(&Local, &task, &cfg).unwrap();
     let run = |s: Strategy| eval::run_strategy(&task, &state, s, 2, 4, &|| {}).unwrap();
     // Run twice, a strategy meets the same episodes: its paired difference is exactly zero.
     let learned = run(Strategy::Learned);
@@ -648,4 +649,86 @@ fn an_untrained_recovery_is_never_chosen() {
         ),
         c => panic!("{c:?}"),
     }
+}
+
+/// A worker of a cluster gets a stage as bytes and runs its jobs one by one; its outcomes are
+/// those of this machine's threads, exactly, and a job outside its stage is refused.
+#[test]
+fn a_stage_sent_as_bytes_runs_its_jobs_as_this_machine_does() {
+    use reskill::farm::{Context, Farm, Job, Stage, TaskFiles};
+    use reskill::method::heuristics::Heuristic;
+    use std::borrow::Cow;
+    let cfg = TrainConfig::load(&tiny()).unwrap();
+    let files = TaskFiles::read(
+        &SceneConfig::default_file(),
+        &SkillSet::default_file(),
+        &cfg.handle,
+    )
+    .unwrap();
+    let task = files.task().unwrap();
+    let mut state = train::prepare(&Local, &task, &cfg).unwrap();
+    train::run_query(&Local, &task, &mut state).unwrap();
+    let failures = state.discovery.failures.len();
+    let theta = |k: f64| std::array::from_fn(|i| 0.01 * k * (i as f64 - 10.0));
+    let cases = [
+        (
+            Stage::Model(Cow::Borrowed(&state)),
+            (0..failures.min(4))
+                .flat_map(|f| {
+                    [
+                        Job::Validate {
+                            recovery: (state.labels[f], 1),
+                            failure: f,
+                        },
+                        Job::Heuristic {
+                            heuristic: Heuristic::ALL[f % 3],
+                            failure: f,
+                            seed: f as u64,
+                        },
+                        Job::Episode {
+                            strategy: Strategy::Learned,
+                            seed: 0,
+                            index: f as u64,
+                        },
+                    ]
+                })
+                .collect::<Vec<_>>(),
+        ),
+        (
+            Stage::Query {
+                state: Cow::Borrowed(&state),
+                failure: failures - 1,
+            },
+            (0..4)
+                .map(|k| Job::Rollout {
+                    target: k % state.targets(),
+                    theta: theta(k as f64),
+                })
+                .collect(),
+        ),
+    ];
+    for (stage, jobs) in cases {
+        let here = Local
+            .bind(&task, stage.clone())
+            .unwrap()
+            .run(&jobs)
+            .unwrap();
+        let bytes = serde_json::to_vec(&Context {
+            task: Cow::Borrowed(&files),
+            stage,
+        })
+        .unwrap();
+        let there = Context::prepare(&bytes).unwrap().run_serial(&jobs).unwrap();
+        assert_eq!(there, here);
+        let misplaced = Job::Discover { episode: 0 };
+        let err = Context::prepare(&bytes)
+            .unwrap()
+            .run_serial(&[misplaced])
+            .unwrap_err();
+        assert!(
+            err.to_string().contains("does not belong in this stage"),
+            "{err}"
+        );
+    }
+    assert!(Context::prepare(b"{").is_err());
 }

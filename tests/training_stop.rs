@@ -2,6 +2,7 @@
 //! completed query in its checkpoint, and resuming it ends with the model of a run never stopped.
 
 use reskill::config::SceneConfig;
+use reskill::farm::Local;
 use reskill::method::model::Model;
 use reskill::method::train::{self, TrainConfig, TrainError};
 use reskill::robot::skills::SkillSet;
@@ -27,13 +28,13 @@ fn a_stopped_run_resumes_to_the_model_of_an_unstopped_one() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let (straight, stopped) = (dir.join("straight.json"), dir.join("stopped.json"));
-    train::train(&task, &cfg, &straight, false, &mut |_, _| {
+    train::train(&Local, &task, &cfg, &straight, false, &mut |_, _| {
         ControlFlow::Continue(())
     })
     .unwrap();
 
     let mut seen = 0;
-    let err = train::train(&task, &cfg, &stopped, false, &mut |_, _| {
+    let err = train::train(&Local, &task, &cfg, &stopped, false, &mut |_, _| {
         seen += 1;
         if seen == 2 {
             ControlFlow::Break(())
@@ -51,7 +52,7 @@ fn a_stopped_run_resumes_to_the_model_of_an_unstopped_one() {
     let ckpt = train::checkpoint_path(&stopped);
     assert_eq!(Model::load(&ckpt).unwrap().state.log.len(), 2);
 
-    train::train(&task, &cfg, &stopped, true, &mut |_, _| {
+    train::train(&Local, &task, &cfg, &stopped, true, &mut |_, _| {
         ControlFlow::Continue(())
     })
     .unwrap();

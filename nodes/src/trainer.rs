@@ -9,6 +9,7 @@ use crate::ros;
 use crate::ros::action::{Arrival, Goals};
 use crate::ros::model_watch;
 use crate::ros::params::{self, Declared, Get, Values};
+use reskill::farm::{Local, TaskFiles};
 use reskill::method::train::{self, RoundLog, TrainConfig, TrainError};
 use reskill::results::graph_picture;
 use reskill::robot::task::Task;
@@ -37,6 +38,9 @@ pub fn declared() -> Vec<Declared> {
         params::text("model", ""),
         params::text("scene", ""),
         params::text("skills", ""),
+        // A Ray cluster's address (host:port of its head): training's rollouts run there,
+        // through the reskill Python package's driver. Empty: on this machine.
+        params::text("ray", ""),
         params::ros_name("action", "/reskill/train_recoveries"),
         params::ros_name("load_model_service", "/reskill/load_model"),
         params::ros_name("draw_graph_service", "/reskill/draw_skill_graph"),
@@ -107,6 +111,8 @@ fn model_info(path: &Path, profile: &str) -> Result<ModelInfo, String> {
 pub struct TrainerNode {
     node: Node,
     task: Task,
+    /// The cluster to train on and the task's files it is sent, when training leaves this machine.
+    ray: Option<(String, TaskFiles)>,
     goals: Goals<TrainRecoveries>,
     load: Server<LoadModelRequest, LoadModelResponse>,
     draw: Server<DrawSkillGraphRequest, DrawSkillGraphResponse>,
@@ -118,7 +124,12 @@ pub struct TrainerNode {
 
 impl TrainerNode {
     pub fn new(values: Values) -> anyhow::Result<Self> {
-        let task = params::task(&values, "")?;
+        let files = params::task_files(&values, "")?;
+        let task = files.task()?;
+        let ray = match values.string("ray") {
+            a if a.is_empty() => None,
+            a => Some((a, files)),
+        };
         let context = ros::context()?;
         let mut node = ros::node(&context, NODE, &values, model_watch::read_at_start)?;
         let goals = Goals::new(&mut node, &values.string("action"))?;
@@ -166,6 +177,7 @@ impl TrainerNode {
         let mut me = TrainerNode {
             node,
             task,
+            ray,
             goals,
             load,
             draw,
@@ -318,23 +330,38 @@ impl TrainerNode {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let task = self.task.clone();
+        let ray = self.ray.clone();
         let file = out.clone();
         let budget = cfg.allocation.budget;
         std::thread::spawn(move || {
-            let result = train::train(&task, &cfg, &file, resume, &mut |log, _| {
+            let mut on_round = |log: &RoundLog, _| {
                 let _ = tx.send(Report::Query(log.clone(), budget));
                 if flag.load(Ordering::Relaxed) {
                     ControlFlow::Break(())
                 } else {
                     ControlFlow::Continue(())
                 }
-            });
+            };
+            let result = match ray {
+                Some((address, files)) => {
+                    reskill::ray::train(&address, files, &cfg, &file, resume, &mut on_round)
+                }
+                None => train::train(&Local, &task, &cfg, &file, resume, &mut on_round),
+            };
             let _ = tx.send(Report::Done(result.map(|_| ())));
         });
         self.goals.statuses(Some(&info));
         self.log(
             LogLevel::Info,
-            &format!("training {} with {profile}", out.display()),
+            &match &self.ray {
+                Some((address, _)) => {
+                    format!(
+                        "training {} with {profile} on Ray at {address}",
+                        out.display()
+                    )
+                }
+                None => format!("training {} with {profile}", out.display()),
+            },
         );
         self.running = Some(Running {
             info,

@@ -10,7 +10,6 @@ use crate::robot::perception::SimulatedEstimator;
 use crate::robot::sim::{Sim, SimError};
 use crate::robot::task::Task;
 use crate::robot::world::WorldState;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// How failures are discovered.
@@ -52,7 +51,9 @@ pub struct Discovery {
     pub episodes: usize,
 }
 
-struct Outcome {
+/// What one discovery episode found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeOutcome {
     attempts: Vec<usize>,
     successes: Vec<usize>,
     failure: Option<FailureSample>,
@@ -60,18 +61,18 @@ struct Outcome {
 
 /// Runs discovery episode `index`; returns the simulator as it stood at the end (at the failure,
 /// if there was one). Replaying the same index rebuilds the same state bit for bit.
-fn run_episode(
+pub fn run_episode(
     task: &Task,
     chain: &Chain,
     cfg: &DiscoveryConfig,
     sigma: f64,
     seed: u64,
     index: u64,
-) -> Result<(Sim, Outcome), SimError> {
+) -> Result<(Sim, EpisodeOutcome), SimError> {
     let mut rng = episode_rng(seed, index);
     let mut sim = task.new_sim(&mut rng)?;
     let k = task.skills.nominal.len();
-    let mut out = Outcome {
+    let mut out = EpisodeOutcome {
         attempts: vec![0; k],
         successes: vec![0; k],
         failure: None,
@@ -121,33 +122,24 @@ fn run_episode(
     Ok((sim, out))
 }
 
-/// Runs `cfg.episodes` discovery episodes in parallel.
-pub fn discover(
-    task: &Task,
-    chain: &Chain,
-    cfg: &DiscoveryConfig,
-    sigma: f64,
-    seed: u64,
-) -> Result<Discovery, SimError> {
-    let outcomes: Vec<Outcome> = (0..cfg.episodes as u64)
-        .into_par_iter()
-        .map(|i| run_episode(task, chain, cfg, sigma, seed, i).map(|(_, o)| o))
-        .collect::<Result<_, _>>()?;
-    let k = task.skills.nominal.len();
-    let mut d = Discovery {
-        failures: vec![],
-        attempts: vec![0; k],
-        successes: vec![0; k],
-        episodes: cfg.episodes,
-    };
-    for o in outcomes {
-        for i in 0..k {
-            d.attempts[i] += o.attempts[i];
-            d.successes[i] += o.successes[i];
+impl Discovery {
+    /// What the episodes found, in episode order (`k` nominal skills).
+    pub fn tally(k: usize, outcomes: Vec<EpisodeOutcome>) -> Self {
+        let mut d = Discovery {
+            failures: vec![],
+            attempts: vec![0; k],
+            successes: vec![0; k],
+            episodes: outcomes.len(),
+        };
+        for o in outcomes {
+            for i in 0..k {
+                d.attempts[i] += o.attempts[i];
+                d.successes[i] += o.successes[i];
+            }
+            d.failures.extend(o.failure);
         }
-        d.failures.extend(o.failure);
+        d
     }
-    Ok(d)
 }
 
 /// Rebuilds the simulator at a discovered failure by replaying its episode; the replay must
@@ -174,6 +166,8 @@ pub fn replay(
 pub enum ReplayError {
     #[error(transparent)]
     Sim(#[from] SimError),
+    #[error("failure {failure} was asked for; discovery found {failures}")]
+    Unknown { failure: usize, failures: usize },
     #[error(
         "replaying discovery episode {episode} did not reach its recorded failure: the scene or \
          the skills differ from those the model was trained with"

@@ -11,7 +11,6 @@ use crate::robot::world::WorldState;
 use nalgebra::{DVector, Vector3};
 use rand::Rng;
 use rand::seq::SliceRandom;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Regularisation of the densities in standardised feature space: at least half a resolution of
@@ -164,14 +163,15 @@ pub struct Chain {
 type Fitted = (Precondition, f64, (usize, usize));
 
 /// One labelled sample: the start state of a skill and the state it ended in.
-struct Sample {
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
     start: WorldState,
     end: WorldState,
     door_open: bool,
 }
 
 /// Runs the prefix skills 0..i with noisy estimates, then skill i with the exact estimate.
-fn sample_skill(
+pub fn sample_skill(
     task: &Task,
     i: usize,
     cfg: &ChainingConfig,
@@ -243,25 +243,16 @@ fn fit_with_holdout<R: Rng + ?Sized>(
     Ok((rho, accuracy, (pos, labelled.len() - pos)))
 }
 
-/// Precondition chaining backwards from the goal. Skill i's samples are labelled by whether the
-/// already-learned rho_{i+1} holds where the skill ended (the goal by the door being open).
+/// Precondition chaining backwards from the goal, on each skill's `samples`. Skill i's samples
+/// are labelled by whether the already-learned rho_{i+1} holds where the skill ended (the goal
+/// by the door being open).
 pub fn chain<R: Rng + ?Sized>(
     task: &Task,
+    samples: &[Vec<Sample>],
     cfg: &ChainingConfig,
-    seed: u64,
     rng: &mut R,
 ) -> Result<Chain, ChainError> {
     let k = task.skills.nominal.len();
-    let n = cfg.samples_per_skill as u64;
-    // Each skill's samples use their own block of episode streams.
-    let samples: Vec<Vec<Sample>> = (0..k)
-        .map(|i| {
-            (0..n)
-                .into_par_iter()
-                .filter_map(|e| sample_skill(task, i, cfg, seed, (i as u64) << 32 | e))
-                .collect()
-        })
-        .collect();
     let runs = samples.iter().map(Vec::len).sum();
     let mut rhos: Vec<Option<Fitted>> = (0..=k).map(|_| None).collect();
     // The goal: the door open at the end of the last skill.

@@ -7,7 +7,6 @@
 use crate::method::gaussian::{DensityError, Gaussian, log_sum_exp};
 use nalgebra::DVector;
 use rand::Rng;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Temperature returned when all returns are equal: any eta gives uniform weights.
@@ -29,6 +28,8 @@ pub enum RepsError {
     NoReturns,
     #[error("rollout {rollout} returned a NaN or infinite value")]
     NonFiniteReturn { rollout: usize },
+    #[error("{sent} samples were sent out and {got} rollouts came back")]
+    Batch { sent: usize, got: usize },
     #[error("bad REPS options: {0}")]
     BadOptions(String),
     #[error(transparent)]
@@ -191,7 +192,7 @@ pub fn weights(returns: &[f64], eta: f64) -> Vec<f64> {
 }
 
 /// What one rollout of a parameter vector gave.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Rollout {
     pub ret: f64,
     pub success: bool,
@@ -221,20 +222,21 @@ pub struct RepsOutcome {
 
 /// Runs up to `updates` REPS updates of `rollouts` samples each from `initial`.
 ///
-/// Samples of one update are drawn serially from `rng`, evaluated in parallel with rayon by
-/// `rollout(k, &theta)` where k is the global rollout index (0, 1, 2, ... across updates, so the
-/// caller can derive a per-rollout random stream), then collected in order; the result does
-/// not depend on the thread count. Every update is applied to the policy; the run stops after
-/// the first update whose success rate reaches `success_stop`.
-pub fn optimize<R, F>(
+/// Samples of one update are drawn serially from `rng` and handed to `rollouts` as one batch,
+/// which returns their rollouts in order (the caller runs them where it likes: rayon's threads,
+/// a cluster); the result depends only on what the rollouts return. Every update is applied
+/// to the policy; the run stops after the first update whose success rate reaches
+/// `success_stop`.
+pub fn optimize<R, F, E>(
     initial: &Gaussian,
     opts: &RepsOptions,
     rng: &mut R,
-    rollout: F,
-) -> Result<RepsOutcome, RepsError>
+    mut rollouts: F,
+) -> Result<RepsOutcome, E>
 where
     R: Rng + ?Sized,
-    F: Fn(usize, &DVector<f64>) -> Rollout + Sync,
+    F: FnMut(&[DVector<f64>]) -> Result<Vec<Rollout>, E>,
+    E: From<RepsError>,
 {
     opts.validate()?;
     let mut policy = initial.clone();
@@ -244,11 +246,14 @@ where
     for _ in 0..opts.updates {
         let thetas: Vec<DVector<f64>> = (0..opts.rollouts).map(|_| policy.sample(rng)).collect();
         let first = rollouts_run;
-        let results: Vec<Rollout> = thetas
-            .par_iter()
-            .enumerate()
-            .map(|(i, theta)| rollout(first + i, theta))
-            .collect();
+        let results = rollouts(&thetas)?;
+        if results.len() != thetas.len() {
+            return Err(RepsError::Batch {
+                sent: thetas.len(),
+                got: results.len(),
+            }
+            .into());
+        }
         rollouts_run += opts.rollouts;
         let returns: Vec<f64> = results.iter().map(|r| r.ret).collect();
         check_returns(&returns, first)?;
@@ -264,8 +269,8 @@ where
         let mean_return = returns.iter().sum::<f64>() / n;
 
         let eta = solve_eta(&returns, opts.epsilon)?;
-        let updated =
-            Gaussian::fit_weighted(&thetas, &weights(&returns, eta), opts.regularization)?;
+        let updated = Gaussian::fit_weighted(&thetas, &weights(&returns, eta), opts.regularization)
+            .map_err(RepsError::from)?;
         history.push(UpdateLog {
             mean_return,
             success_rate,
@@ -332,6 +337,7 @@ mod tests {
     use nalgebra::DMatrix;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+    use rayon::prelude::*;
 
     /// KL of the normalised weights from the uniform distribution over samples.
     fn weight_kl(w: &[f64]) -> f64 {
@@ -441,15 +447,35 @@ mod tests {
         assert!(RepsOptions::default().validate().is_ok());
     }
 
-    fn quadratic(target: &DVector<f64>) -> impl Fn(usize, &DVector<f64>) -> Rollout + Sync {
+    /// Each sample of a batch evaluated in parallel by `f(k, theta)`, k the sample's global
+    /// index (0, 1, 2, ... across updates).
+    fn each<F>(f: F) -> impl FnMut(&[DVector<f64>]) -> Result<Vec<Rollout>, RepsError>
+    where
+        F: Fn(usize, &DVector<f64>) -> Rollout + Sync,
+    {
+        let mut next = 0;
+        move |thetas| {
+            let first = next;
+            next += thetas.len();
+            Ok(thetas
+                .par_iter()
+                .enumerate()
+                .map(|(i, t)| f(first + i, t))
+                .collect())
+        }
+    }
+
+    fn quadratic(
+        target: &DVector<f64>,
+    ) -> impl FnMut(&[DVector<f64>]) -> Result<Vec<Rollout>, RepsError> {
         let target = target.clone();
-        move |_, theta| {
+        each(move |_, theta| {
             let dist = (theta - &target).norm();
             Rollout {
                 ret: -dist * dist,
                 success: dist < 0.05,
             }
-        }
+        })
     }
 
     fn run_quadratic(threads: usize) -> RepsOutcome {
@@ -510,26 +536,41 @@ mod tests {
         };
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         // Return = global index: the best sample is the last one evaluated.
-        let out = optimize(&initial, &opts, &mut rng, |k, _| Rollout {
-            ret: k as f64,
-            success: false,
-        })
+        let out = optimize(
+            &initial,
+            &opts,
+            &mut rng,
+            each(|k, _| Rollout {
+                ret: k as f64,
+                success: false,
+            }),
+        )
         .expect("optimize");
         assert_eq!(out.rollouts_run, 15);
         assert_eq!(out.best_return, 14.0);
         assert_eq!(out.history.len(), 3);
         // A successful sample is preferred to a higher-return failure.
-        let out = optimize(&initial, &opts, &mut rng, |k, _| Rollout {
-            ret: k as f64,
-            success: k == 2,
-        })
+        let out = optimize(
+            &initial,
+            &opts,
+            &mut rng,
+            each(|k, _| Rollout {
+                ret: k as f64,
+                success: k == 2,
+            }),
+        )
         .expect("optimize");
         assert_eq!((out.best_return, out.best_success), (2.0, true));
 
-        let err = optimize(&initial, &opts, &mut rng, |k, _| Rollout {
-            ret: if k == 7 { f64::NAN } else { 0.0 },
-            success: false,
-        })
+        let err = optimize(
+            &initial,
+            &opts,
+            &mut rng,
+            each(|k, _| Rollout {
+                ret: if k == 7 { f64::NAN } else { 0.0 },
+                success: false,
+            }),
+        )
         .unwrap_err();
         assert_eq!(
             err.to_string(),
@@ -537,10 +578,15 @@ mod tests {
         );
 
         // Every rollout succeeds: stop after the first update.
-        let out = optimize(&initial, &opts, &mut rng, |_, _| Rollout {
-            ret: 1.0,
-            success: true,
-        })
+        let out = optimize(
+            &initial,
+            &opts,
+            &mut rng,
+            each(|_, _| Rollout {
+                ret: 1.0,
+                success: true,
+            }),
+        )
         .expect("optimize");
         assert_eq!(out.history.len(), 1);
         assert_eq!(out.history[0].success_rate, 1.0);

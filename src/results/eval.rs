@@ -6,7 +6,7 @@
 //! to the first failure), so their differences are paired by episode.
 
 use crate::method::graph::GraphError;
-use crate::method::train::TrainingState;
+use crate::method::train::state::TrainingState;
 use crate::results::policy::{Choice, Policy, Strategy};
 use crate::results::stats::{PairedDifference, mean_sd};
 use crate::results::watch::{Watch, Watched};
@@ -23,14 +23,14 @@ const EVAL_STREAM: u64 = 0x6576_616c_0000_0000;
 
 /// An episode's first failure (the first belief in which no precondition holds): its mode by
 /// the model's classifier on the believed state, its kind judged from the true state.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct FirstFailure {
     pub mode: usize,
     pub kind: FailureKind,
 }
 
 /// One evaluation episode's outcome.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Outcome {
     pub success: bool,
     pub cost_m: f64,
@@ -299,6 +299,16 @@ pub fn evaluate_watched(
         )?;
         outcomes.insert(strategy, o);
     }
+    Ok(summarize(&task.handle.name, &outcomes, seeds, episodes))
+}
+
+/// What each strategy's outcomes (seed by seed, each seed's in episode order) add up to.
+pub fn summarize(
+    handle: &str,
+    outcomes: &BTreeMap<Strategy, Vec<Outcome>>,
+    seeds: usize,
+    episodes: usize,
+) -> Evaluation {
     let mut eval = Evaluation {
         strategies: BTreeMap::new(),
         paired: BTreeMap::new(),
@@ -307,9 +317,9 @@ pub fn evaluate_watched(
         by_failure_kind: BTreeMap::new(),
         seeds,
         episodes,
-        handle: task.handle.name.clone(),
+        handle: handle.to_string(),
     };
-    for (strategy, o) in &outcomes {
+    for (strategy, o) in outcomes {
         let name = strategy.name().to_string();
         let per_seed = |f: &dyn Fn(&Outcome) -> f64| -> Vec<f64> {
             o.chunks(episodes.max(1))
@@ -358,5 +368,5 @@ pub fn evaluate_watched(
             }
         }
     }
-    Ok(eval)
+    eval
 }

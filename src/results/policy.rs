@@ -11,17 +11,17 @@
 
 use crate::method::graph::{Edge, GraphError, SkillGraph, Values};
 use crate::method::heuristics::{self, Heuristic};
-use crate::method::train::TrainingState;
+use crate::method::train::state::TrainingState;
 use crate::robot::hardware::Robot;
 use crate::robot::skills::RECOVERY_DIM;
 use crate::robot::task::{Belief, Task};
 use crate::robot::world::WorldState;
 use rand::Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::str::FromStr;
 
 /// A high-level strategy.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum Strategy {
     /// On a failure, classify its mode and run the best learned recovery.
     Learned,

@@ -7,15 +7,16 @@ use crate::robot::perception::{SimulatedEstimator, handle_frame};
 use crate::robot::sim::{DoorPlacement, Sim, SimError};
 use crate::robot::skills::{self, SkillSet};
 use crate::robot::world::WorldState;
+use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Tracking error beyond which the arm counts as blocked (m).
 const BLOCKED_ERROR: f64 = 0.02;
 
 /// How a nominal execution failed, judged from the true state after each skill.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FailureKind {
     /// The fingers closed without the handle between them.
@@ -125,11 +126,40 @@ pub fn run_open_loop(
     seed: u64,
     index: u64,
 ) -> Result<Episode, SimError> {
+    let estimator = SimulatedEstimator::new(sigma);
+    run_on_estimate(scene, skills, handle, seed, index, &mut |truth, rng| {
+        estimator.estimate(truth, rng)
+    })
+}
+
+/// [`run_open_loop`] with the handle estimate off by `error` (m, world frame) instead of a
+/// noise draw: the door placement is episode `index`'s all the same.
+pub fn run_on_estimate_error(
+    scene: &SceneConfig,
+    skills: &SkillSet,
+    handle: &HandleVariant,
+    error: [f64; 3],
+    seed: u64,
+    index: u64,
+) -> Result<Episode, SimError> {
+    run_on_estimate(scene, skills, handle, seed, index, &mut |truth, _| {
+        truth + Vector3::from(error)
+    })
+}
+
+/// The nominal skills open loop on the handle estimate `estimate` makes of the true handle.
+fn run_on_estimate(
+    scene: &SceneConfig,
+    skills: &SkillSet,
+    handle: &HandleVariant,
+    seed: u64,
+    index: u64,
+    estimate: &mut dyn FnMut(&Vector3<f64>, &mut ChaCha8Rng) -> Vector3<f64>,
+) -> Result<Episode, SimError> {
     let mut rng = episode_rng(seed, index);
     let placement = sample_placement(scene, &mut rng);
     let mut sim = Sim::new(scene, handle, placement)?;
-    let estimator = SimulatedEstimator::new(sigma);
-    let estimate = estimator.estimate(&sim.handle_position(), &mut rng);
+    let estimate = estimate(&sim.handle_position(), &mut rng);
     let frame = handle_frame(&sim.door_frame(), &estimate);
     let mut records = Vec::new();
     let mut failure = None;

@@ -3,7 +3,7 @@
 //! config/skills.yaml and refer to the estimated handle frame; a recovery skill is the 21-D
 //! parameterized form, three poses relative to the TCP pose it starts from.
 
-use crate::config::{Check, ConfigError, GripperConfig, SceneConfig, read_yaml};
+use crate::config::{Check, ConfigError, GripperConfig, SceneConfig, parse_yaml, read_yaml};
 use crate::robot::hardware::Robot;
 use crate::robot::kinematics;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -121,7 +121,15 @@ impl SkillSet {
     /// Loads the skills and checks them against the scene: known names, finite values, and every
     /// waypoint reachable within the joint limits at the nominal door placement.
     pub fn load(file: &Path, scene: &SceneConfig) -> Result<Self, ConfigError> {
-        let raw: SkillFile = read_yaml(file)?;
+        Self::checked(file, read_yaml(file)?, scene)
+    }
+
+    /// [`SkillSet::load`] of `text`, read from `file`.
+    pub fn from_str(file: &Path, text: &str, scene: &SceneConfig) -> Result<Self, ConfigError> {
+        Self::checked(file, parse_yaml(file, text)?, scene)
+    }
+
+    fn checked(file: &Path, raw: SkillFile, scene: &SceneConfig) -> Result<Self, ConfigError> {
         let c = Check::new(file);
         let t = &raw.timing;
         c.positive("timing.move_time", t.move_time, 10.0)?;

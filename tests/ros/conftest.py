@@ -58,9 +58,9 @@ def die_with_parent():
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
 
 
-def start(argv, domain, **kw):
+def start(argv, domain, env_extra=None, **kw):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="error",
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", **(env_extra or {}))
     return subprocess.Popen(argv, env=env, preexec_fn=die_with_parent, text=True, **kw)
 
 
@@ -97,7 +97,7 @@ DOMAINS = {"test_agreement": 11, "test_bags": 12, "test_evaluation_bags": 13,
            "test_executor": 14, "test_interfaces": 15, "test_learning_nodes": 16,
            "test_path_inputs": 17, "test_sample_bags": 18, "test_sim": 19, "test_trainer": 20,
            "test_franka_cell": 21, "test_drop_in": 22, "test_faults": 23, "test_fuzz": 24,
-           "test_view": 25}
+           "test_view": 25, "test_trainer_on_ray": 26}
 OTHER_DOMAIN = 30
 
 

@@ -24,22 +24,32 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
-@pytest.fixture(scope="module")
-def trainer(ros_domain):
-    p = start([str(BIN / "reskill_recovery_trainer")], ros_domain,
-              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+def trainer_process(domain, *ros_args, env_extra=None):
+    """A reskill_recovery_trainer; it must stop cleanly when its fixture ends."""
+    argv = [str(BIN / "reskill_recovery_trainer")] + (["--ros-args", *ros_args] if ros_args else [])
+    p = start(argv, domain, env_extra=env_extra, stdout=subprocess.DEVNULL,
+              stderr=subprocess.PIPE)
     yield p
     p.terminate()
     assert p.wait(timeout=10) == 0, p.stderr.read()
 
 
+def trained_locally(out, budget):
+    """The model file of an uninterrupted run of the tiny profile, from the command line."""
+    subprocess.run([str(BIN / "reskill"), "train", "--config", TINY, "--budget", str(budget),
+                    "--json", "--out", str(out)], check=True, capture_output=True, timeout=600)
+    return out.read_bytes()
+
+
+@pytest.fixture(scope="module")
+def trainer(ros_domain):
+    yield from trainer_process(ros_domain)
+
+
 @pytest.fixture(scope="module")
 def straight(tmp_path_factory):
-    """The model of an uninterrupted four-query run, from the command line."""
-    out = tmp_path_factory.mktemp("straight") / "model.json"
-    subprocess.run([str(BIN / "reskill"), "train", "--config", TINY, "--budget", "4", "--json",
-                    "--out", str(out)], check=True, capture_output=True, timeout=600)
-    return out.read_bytes()
+    """The model of an uninterrupted four-query run."""
+    return trained_locally(tmp_path_factory.mktemp("straight") / "model.json", 4)
 
 
 def send(rcl, client, goal, on_feedback=None, timeout=600):

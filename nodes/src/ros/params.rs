@@ -341,28 +341,26 @@ impl Get for Values {
 /// The door task of a node's `scene` and `skills` files (empty: config/'s) on handle `handle`
 /// (empty: the scene's default).
 pub fn task(values: &Values, handle: &str) -> anyhow::Result<reskill::robot::task::Task> {
+    Ok(task_files(values, handle)?.task()?)
+}
+
+/// The task's files named by the `scene` and `skills` parameters (the shipped ones where
+/// empty), with `handle` (the scene's default where empty), read and checked.
+pub fn task_files(values: &Values, handle: &str) -> anyhow::Result<reskill::farm::TaskFiles> {
     use reskill::config::SceneConfig;
     use reskill::robot::skills::SkillSet;
     let file = |name: &str, default: PathBuf| match values.string(name) {
         s if s.is_empty() => default,
         s => PathBuf::from(s),
     };
-    let scene = SceneConfig::load(&file("scene", SceneConfig::default_file()))?;
-    let skills = SkillSet::load(&file("skills", SkillSet::default_file()), &scene)?;
+    let scene = file("scene", SceneConfig::default_file());
+    let skills = file("skills", SkillSet::default_file());
     let name = if handle.is_empty() {
-        scene.default_handle.clone()
+        SceneConfig::load(&scene)?.default_handle
     } else {
         handle.to_string()
     };
-    let handle = scene
-        .handle(&name)
-        .cloned()
-        .ok_or_else(|| anyhow::anyhow!("handle: the scene has no handle {name}"))?;
-    Ok(reskill::robot::task::Task {
-        scene,
-        skills,
-        handle,
-    })
+    Ok(reskill::farm::TaskFiles::read(&scene, &skills, &name)?)
 }
 
 #[cfg(test)]

@@ -11,6 +11,15 @@ use crate::method::reps::RepsOptions;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// What may be changed of a training profile when it is run.
+#[derive(Clone, Debug, Default)]
+pub struct Overrides {
+    pub allocator: Option<AllocatorName>,
+    pub budget: Option<usize>,
+    pub seed: Option<u64>,
+    pub heuristic_edges: bool,
+}
+
 /// Which allocator spends the budget.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -119,6 +128,24 @@ impl TrainConfig {
 
     pub fn load(file: &Path) -> Result<Self, ConfigError> {
         let cfg: TrainConfig = read_yaml(file)?;
+        cfg.validate(file)?;
+        Ok(cfg)
+    }
+
+    /// [`TrainConfig::load`] with what the command line (or the Python package) changes of the
+    /// profile, checked again.
+    pub fn load_with(file: &Path, o: &Overrides) -> Result<Self, ConfigError> {
+        let mut cfg = Self::load(file)?;
+        if let Some(a) = o.allocator {
+            cfg.allocation.allocator = a;
+        }
+        if let Some(b) = o.budget {
+            cfg.allocation.budget = b;
+        }
+        if let Some(s) = o.seed {
+            cfg.seed = s;
+        }
+        cfg.graph.heuristic_edges |= o.heuristic_edges;
         cfg.validate(file)?;
         Ok(cfg)
     }

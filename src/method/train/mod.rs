@@ -3,32 +3,34 @@
 //! every query the whole training state is checkpointed, so a run killed at any point and
 //! resumed ends with the same model as an uninterrupted one.
 
+use crate::farm::{Farm, FarmError, Job, Stage};
 use crate::method::allocate::{AllocationState, RecoveryId};
 use crate::method::cluster::FailureModes;
-use crate::method::discovery::{self};
+use crate::method::discovery::Discovery;
 use crate::method::gaussian::{DensityError, Gaussian};
 use crate::method::graph::{GraphError, HeuristicEdge, SkillGraph};
 use crate::method::heuristics::Heuristic;
-use crate::method::precondition::{self};
+use crate::method::precondition::{self, Chain, ChainingConfig, Sample};
 use crate::method::recovery::{self, RecoveryPolicy};
-use crate::method::reps::{self, RepsError, Rollout};
+use crate::method::reps::{self, RepsError};
 use crate::robot::episode::episode_rng;
-use crate::robot::sim::{Sim, SimError};
-use crate::robot::skills::RECOVERY_DIM;
 use crate::robot::task::Task;
 use nalgebra::{DMatrix, DVector};
 use rand::Rng;
-use rayon::prelude::*;
+use std::borrow::Cow;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 pub mod checkpoint;
-mod config;
-mod state;
+pub mod config;
+pub mod episodes;
+pub mod state;
 
 use checkpoint::{Model, ModelError};
-pub use config::{AllocationConfig, AllocatorName, EvaluationConfig, GraphConfig, TrainConfig};
+pub use config::{
+    AllocationConfig, AllocatorName, EvaluationConfig, GraphConfig, Overrides, TrainConfig,
+};
 pub use state::{RoundLog, TrainingState};
 
 /// Stream offset that keeps training's random streams apart from discovery's and chaining's.
@@ -39,10 +41,6 @@ const HEURISTIC_STREAM: u64 = 0x6865_7572_0000_0000;
 /// Errors of training.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
-    #[error("simulator: {0}")]
-    Sim(#[from] SimError),
-    #[error(transparent)]
-    Replay(#[from] discovery::ReplayError),
     #[error("density: {0}")]
     Density(#[from] DensityError),
     #[error(transparent)]
@@ -55,6 +53,8 @@ pub enum TrainError {
     Allocate(#[from] crate::method::allocate::AllocateError),
     #[error(transparent)]
     Model(#[from] ModelError),
+    #[error(transparent)]
+    Farm(#[from] FarmError),
     #[error(
         "discovery found {0} failures; clustering needs at least 2 (run more discovery episodes)"
     )]
@@ -69,15 +69,15 @@ pub enum TrainError {
 }
 
 /// Chains preconditions, discovers and clusters failures and sets up the graph.
-pub fn prepare(task: &Task, cfg: &TrainConfig) -> Result<TrainingState, TrainError> {
+pub fn prepare(
+    farm: &dyn Farm,
+    task: &Task,
+    cfg: &TrainConfig,
+) -> Result<TrainingState, TrainError> {
     let mut rng = episode_rng(cfg.seed, u64::MAX);
-    let chain = precondition::chain(
-        task,
-        &cfg.chaining,
-        cfg.seed ^ 0x6368_6169_6e00_0000,
-        &mut rng,
-    )?;
-    let discovery = discovery::discover(task, &chain, &cfg.discovery, cfg.sigma, cfg.seed)?;
+    let samples = chaining_samples(farm, task, &cfg.chaining, cfg.seed ^ 0x6368_6169_6e00_0000)?;
+    let chain = precondition::chain(task, &samples, &cfg.chaining, &mut rng)?;
+    let discovery = discover(farm, task, &chain, cfg)?;
     if discovery.failures.len() < 2 {
         return Err(TrainError::TooFewFailures(discovery.failures.len()));
     }
@@ -138,10 +138,67 @@ pub fn prepare(task: &Task, cfg: &TrainConfig) -> Result<TrainingState, TrainErr
         initial_vof: 0.0,
         log: vec![],
     };
-    state.graph.heuristics = validate_heuristics(task, &state)?;
+    state.graph.heuristics = validate_heuristics(farm, task, &state)?;
     state.graph.validate()?;
     state.initial_vof = state.allocation_graph().value_of_failures()?;
     Ok(state)
+}
+
+/// Every skill's samples for chaining, run on `farm` in one batch: skill i's from episode
+/// streams of their own.
+pub fn chaining_samples(
+    farm: &dyn Farm,
+    task: &Task,
+    cfg: &ChainingConfig,
+    seed: u64,
+) -> Result<Vec<Vec<Sample>>, FarmError> {
+    let k = task.skills.nominal.len();
+    let n = cfg.samples_per_skill as u64;
+    let jobs: Vec<Job> = (0..k)
+        .flat_map(|skill| {
+            (0..n).map(move |e| Job::ChainSample {
+                skill,
+                index: (skill as u64) << 32 | e,
+            })
+        })
+        .collect();
+    let stage = Stage::Chaining {
+        config: Cow::Borrowed(cfg),
+        seed,
+    };
+    let mut done = farm.bind(task, stage)?.run(&jobs)?.into_iter();
+    let mut samples = Vec::with_capacity(k);
+    for _ in 0..k {
+        let mut of_skill = Vec::new();
+        for o in done.by_ref().take(n as usize) {
+            of_skill.extend(o.sample()?);
+        }
+        samples.push(of_skill);
+    }
+    Ok(samples)
+}
+
+/// The configured discovery episodes, run on `farm`.
+fn discover(
+    farm: &dyn Farm,
+    task: &Task,
+    chain: &Chain,
+    config: &TrainConfig,
+) -> Result<Discovery, FarmError> {
+    let stage = Stage::Discovery {
+        chain: Cow::Borrowed(chain),
+        config: Cow::Borrowed(config),
+    };
+    let jobs: Vec<Job> = (0..config.discovery.episodes as u64)
+        .map(|episode| Job::Discover { episode })
+        .collect();
+    let outcomes = farm
+        .bind(task, stage)?
+        .run(&jobs)?
+        .into_iter()
+        .map(|o| o.discovered())
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Discovery::tally(task.skills.nominal.len(), outcomes))
 }
 
 /// The hand-engineered recoveries as edges out of each failure mode, each validated as a learned
@@ -150,11 +207,34 @@ pub fn prepare(task: &Task, cfg: &TrainConfig) -> Result<TrainingState, TrainErr
 /// aims where it does from most of its mode's failures (retry and recover-to-prev aim by the
 /// skill that failed).
 fn validate_heuristics(
+    farm: &dyn Farm,
     task: &Task,
     state: &TrainingState,
 ) -> Result<Vec<Vec<HeuristicEdge>>, TrainError> {
     let c = &state.config;
     let failures = &state.discovery.failures;
+    let n = c.recovery.validation_rollouts;
+    // Every mode's and heuristic's validation episodes in one batch, each on its own stream.
+    let mut jobs = Vec::new();
+    for m in 0..state.failure_modes.len() {
+        let members = state.members(m);
+        if members.is_empty() {
+            continue;
+        }
+        for h in Heuristic::ALL {
+            let stream = m as u64 * Heuristic::ALL.len() as u64 + h.stream();
+            let mut rng = episode_rng(c.seed ^ HEURISTIC_STREAM, stream);
+            jobs.extend((0..n).map(|_| Job::Heuristic {
+                heuristic: h,
+                failure: members[rng.random_range(0..members.len())],
+                seed: rng.random(),
+            }));
+        }
+    }
+    let mut wins = farm
+        .bind(task, Stage::Model(Cow::Borrowed(state)))?
+        .run(&jobs)?
+        .into_iter();
     let mut edges = Vec::with_capacity(state.failure_modes.len());
     for m in 0..state.failure_modes.len() {
         let members = state.members(m);
@@ -164,30 +244,10 @@ fn validate_heuristics(
             continue;
         }
         for h in Heuristic::ALL {
-            let stream = m as u64 * Heuristic::ALL.len() as u64 + h.stream();
-            let mut rng = episode_rng(c.seed ^ HEURISTIC_STREAM, stream);
-            let picks: Vec<(usize, u64)> = (0..c.recovery.validation_rollouts)
-                .map(|_| (members[rng.random_range(0..members.len())], rng.random()))
-                .collect();
-            let wins = picks
-                .par_iter()
-                .map(|&(i, seed)| -> Result<bool, TrainError> {
-                    let f = &failures[i];
-                    let mut sim =
-                        discovery::replay(task, &state.chain, &c.discovery, c.sigma, c.seed, f)?;
-                    let belief = task.exact(&sim);
-                    let mut rng = episode_rng(seed, 0);
-                    let Ok(()) = h.run(
-                        task,
-                        &mut sim,
-                        &state.chain,
-                        f.after_skill,
-                        &belief,
-                        &mut rng,
-                    );
-                    Ok(reached(task, state, &sim, h.target(f.after_skill)))
-                })
-                .collect::<Result<Vec<_>, _>>()?;
+            let mut won = 0;
+            for w in wins.by_ref().take(n) {
+                won += usize::from(w.reached()?);
+            }
             let mut aims = vec![0usize; state.targets()];
             for &i in &members {
                 aims[h.target(failures[i].after_skill)] += 1;
@@ -197,7 +257,7 @@ fn validate_heuristics(
             out.push(HeuristicEdge {
                 heuristic: h,
                 target,
-                q: wins.iter().filter(|&&w| w).count() as f64 / wins.len().max(1) as f64,
+                q: won as f64 / n.max(1) as f64,
             });
         }
         edges.push(out);
@@ -205,104 +265,48 @@ fn validate_heuristics(
     Ok(edges)
 }
 
-/// Whether `sim` is where a recovery aimed at `target` should end: in its precondition, or for
-/// the goal with the door open.
-fn reached(task: &Task, state: &TrainingState, sim: &Sim, target: usize) -> bool {
-    if target + 1 == state.targets() {
-        task.door_open(sim)
-    } else {
-        state.chain.preconditions[target].probability(&sim.world_state()) >= precondition::HOLDS_AT
-    }
-}
-
-/// The end state of recovery `theta` from `start`, its REPS return and whether it reached the
-/// target: R = 0.1 log f_{D+_j}(s') + 10 rho_j(s').
-fn rollout(
-    task: &Task,
-    state: &TrainingState,
-    start: &Sim,
-    target: usize,
-    theta: &[f64; RECOVERY_DIM],
-) -> Rollout {
-    let mut sim = start.clone();
-    let Ok(()) = task.run_recovery(&mut sim, theta);
-    let end = sim.world_state();
-    let rho = &state.chain.preconditions[target];
-    let ret = 0.1 * rho.log_density(&end).max(-1000.0) + 10.0 * rho.probability(&end);
-    if !ret.is_finite() {
-        // A state the densities cannot score (a simulation blow-up) is a failed rollout.
-        return Rollout {
-            ret: -100.0,
-            success: false,
-        };
-    }
-    Rollout {
-        ret,
-        success: reached(task, state, &sim, target),
-    }
-}
-
-/// A random failure of mode `m`, replayed.
-fn sample_failure<R: Rng + ?Sized>(
-    task: &Task,
-    state: &TrainingState,
-    m: usize,
-    rng: &mut R,
-) -> Result<Option<Sim>, TrainError> {
+/// A random failure of mode `m`.
+fn sample_failure<R: Rng + ?Sized>(state: &TrainingState, m: usize, rng: &mut R) -> Option<usize> {
     let members = state.members(m);
-    if members.is_empty() {
-        return Ok(None);
-    }
-    let f = &state.discovery.failures[members[rng.random_range(0..members.len())]];
-    let c = &state.config;
-    Ok(Some(discovery::replay(
-        task,
-        &state.chain,
-        &c.discovery,
-        c.sigma,
-        c.seed,
-        f,
-    )?))
+    (!members.is_empty()).then(|| members[rng.random_range(0..members.len())])
 }
 
 /// Validated success of pi_mj from `n` failures of mode m drawn at random (with replacement).
 fn validate_recovery<R: Rng + ?Sized>(
+    farm: &dyn Farm,
     task: &Task,
     state: &TrainingState,
     r: RecoveryId,
     rng: &mut R,
 ) -> Result<f64, TrainError> {
-    let policy = state.recovery(r);
     let n = state.config.recovery.validation_rollouts;
     let members = state.members(r.0);
-    if members.is_empty() || policy.data.is_empty() {
+    if members.is_empty() || state.recovery(r).data.is_empty() {
         return Ok(0.0);
     }
-    let picks: Vec<usize> = (0..n)
-        .map(|_| members[rng.random_range(0..members.len())])
-        .collect();
-    let c = &state.config;
-    let wins: Vec<bool> = picks
-        .par_iter()
-        .map(|&i| -> Result<bool, TrainError> {
-            let f = &state.discovery.failures[i];
-            let sim = discovery::replay(task, &state.chain, &c.discovery, c.sigma, c.seed, f)?;
-            let Some(theta) = policy.predict(
-                &sim.world_state(),
-                &state.failure_modes.standardizer,
-                &c.recovery,
-            ) else {
-                return Ok(false);
-            };
-            Ok(rollout(task, state, &sim, r.1, &theta).success)
+    let jobs: Vec<Job> = (0..n)
+        .map(|_| Job::Validate {
+            recovery: r,
+            failure: members[rng.random_range(0..members.len())],
         })
-        .collect::<Result<_, _>>()?;
-    Ok(wins.iter().filter(|&&w| w).count() as f64 / n as f64)
+        .collect();
+    let mut wins = 0;
+    for w in farm
+        .bind(task, Stage::Model(Cow::Borrowed(state)))?
+        .run(&jobs)?
+    {
+        wins += usize::from(w.reached()?);
+    }
+    Ok(wins as f64 / n as f64)
 }
 
 /// One allocation round: choose a recovery, run a REPS query on it, validate, update the graph.
 /// Returns None when every recovery is retired.
-pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundLog>, TrainError> {
+pub fn run_query(
+    farm: &dyn Farm,
+    task: &Task,
+    state: &mut TrainingState,
+) -> Result<Option<RoundLog>, TrainError> {
     let cfg = state.config.clone();
     let query = state.allocation.queries();
     let Some(choice) = cfg.allocation.allocator().choose(
@@ -320,8 +324,10 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
     let mut best_return = None;
     let mut reps_success = None;
     let mut rollouts = 0;
-    if let Some(start) = sample_failure(task, state, r.0, &mut rng)? {
-        let s = start.world_state();
+    if let Some(failure) = sample_failure(state, r.0, &mut rng) {
+        // A replay reaches the recorded state exactly (the farm checks), so the policy can be
+        // asked at the record.
+        let s = state.discovery.failures[failure].state;
         let policy = state.recovery(r);
         let mean = policy
             .predict(&s, &state.failure_modes.standardizer, &cfg.recovery)
@@ -332,10 +338,26 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
             std.iter().map(|x| x * x),
         ));
         let initial = Gaussian::new(recovery::to_vector(&mean), cov)?;
-        let st: &TrainingState = state;
-        let outcome = reps::optimize(&initial, &cfg.reps, &mut rng, |_, theta| {
-            rollout(task, st, &start, r.1, &recovery::from_vector(theta))
+        let stage = Stage::Query {
+            state: Cow::Borrowed(state),
+            failure,
+        };
+        let query = farm.bind(task, stage)?;
+        let outcome = reps::optimize(&initial, &cfg.reps, &mut rng, |thetas| {
+            let jobs: Vec<Job> = thetas
+                .iter()
+                .map(|theta| Job::Rollout {
+                    target: r.1,
+                    theta: recovery::from_vector(theta),
+                })
+                .collect();
+            query
+                .run(&jobs)?
+                .into_iter()
+                .map(|o| o.rollout().map_err(TrainError::from))
+                .collect()
         })?;
+        drop(query);
         best_return = Some(outcome.best_return);
         rollouts = outcome.rollouts_run;
         reps_success = outcome.history.last().map(|h| h.success_rate);
@@ -344,7 +366,7 @@ pub fn run_query(task: &Task, state: &mut TrainingState) -> Result<Option<RoundL
             state.recoveries[idx].learn(s, recovery::from_vector(&outcome.best), &cfg.recovery);
         }
     }
-    let q_new = validate_recovery(task, state, r, &mut rng)?;
+    let q_new = validate_recovery(farm, task, state, r, &mut rng)?;
     let q = q_new.max(q_before);
     let idx = state.index(r);
     state.recoveries[idx].q = q;
@@ -380,6 +402,7 @@ pub fn checkpoint_path(out: &Path) -> PathBuf {
 /// round and its wall time, and may stop the run there: the checkpoint keeps every completed
 /// query, and the run ends with `TrainError::Stopped`.
 pub fn train(
+    farm: &dyn Farm,
     task: &Task,
     cfg: &TrainConfig,
     out: &Path,
@@ -408,13 +431,13 @@ pub fn train(
     let mut state = if resume && ckpt.exists() {
         resumable(&ckpt, Model::load(&ckpt)?, "checkpoint")?
     } else {
-        let state = prepare(task, cfg)?;
+        let state = prepare(farm, task, cfg)?;
         checkpoint::save_state(&state, false, &ckpt)?;
         state
     };
     while state.allocation.queries() < cfg.allocation.budget {
         let t0 = Instant::now();
-        let Some(log) = run_query(task, &mut state)? else {
+        let Some(log) = run_query(farm, task, &mut state)? else {
             break;
         };
         checkpoint::save_state(&state, false, &ckpt)?;

@@ -1,7 +1,7 @@
 //! The training state: everything training has learned and decided so far, the model in the
 //! making, and the log of its allocation rounds.
 
-use super::TrainConfig;
+use super::config::TrainConfig;
 use crate::method::allocate::{AllocationState, RecoveryId};
 use crate::method::cluster::FailureModes;
 use crate::method::discovery::Discovery;
@@ -48,6 +48,18 @@ pub struct TrainingState {
 impl TrainingState {
     pub fn recovery(&self, r: RecoveryId) -> &RecoveryPolicy {
         &self.recoveries[self.index(r)]
+    }
+
+    /// What training ended with, as `reskill train --json` prints it.
+    pub fn summary(&self) -> serde_json::Value {
+        serde_json::json!({
+            "queries": self.log.len(),
+            "failure_modes": self.failure_modes.len(),
+            "failures": self.discovery.failures.len(),
+            "precondition_accuracy": self.chain.holdout_accuracy,
+            "initial_vof": self.initial_vof,
+            "vof": self.log.last().map_or(self.initial_vof, |l| l.vof),
+        })
     }
 
     /// Where recovery `r` is in `recoveries` (row-major).

@@ -1,0 +1,112 @@
+//! Training's episodes, each one job of the farm: a hand-engineered recovery's and a learned
+//! recovery's validation from a discovered failure, and a REPS rollout from a query's start.
+
+use super::state::TrainingState;
+use crate::method::allocate::RecoveryId;
+use crate::method::discovery;
+use crate::method::heuristics::Heuristic;
+use crate::method::precondition;
+use crate::method::reps::Rollout;
+use crate::robot::episode::episode_rng;
+use crate::robot::sim::Sim;
+use crate::robot::skills::RECOVERY_DIM;
+use crate::robot::task::Task;
+
+/// A hand-engineered recovery's validation episode: `heuristic` from discovered failure
+/// `failure` on the stream of `seed`; whether it reached where it aims.
+pub fn heuristic_episode(
+    task: &Task,
+    state: &TrainingState,
+    heuristic: Heuristic,
+    failure: usize,
+    seed: u64,
+) -> Result<bool, discovery::ReplayError> {
+    let f = &state.discovery.failures[failure];
+    let mut sim = replay_failure(task, state, failure)?;
+    let belief = task.exact(&sim);
+    let mut rng = episode_rng(seed, 0);
+    let Ok(()) = heuristic.run(
+        task,
+        &mut sim,
+        &state.chain,
+        f.after_skill,
+        &belief,
+        &mut rng,
+    );
+    Ok(reached(task, state, &sim, heuristic.target(f.after_skill)))
+}
+
+/// A learned recovery's validation episode: `r`'s policy from discovered failure `failure`;
+/// whether it reached its target.
+pub fn validation_episode(
+    task: &Task,
+    state: &TrainingState,
+    r: RecoveryId,
+    failure: usize,
+) -> Result<bool, discovery::ReplayError> {
+    let sim = replay_failure(task, state, failure)?;
+    let c = &state.config;
+    let Some(theta) = state.recovery(r).predict(
+        &sim.world_state(),
+        &state.failure_modes.standardizer,
+        &c.recovery,
+    ) else {
+        return Ok(false);
+    };
+    Ok(rollout(task, state, &sim, r.1, &theta).success)
+}
+
+/// Discovered failure `failure`, replayed.
+pub fn replay_failure(
+    task: &Task,
+    state: &TrainingState,
+    failure: usize,
+) -> Result<Sim, discovery::ReplayError> {
+    let c = &state.config;
+    let f = state
+        .discovery
+        .failures
+        .get(failure)
+        .ok_or(discovery::ReplayError::Unknown {
+            failure,
+            failures: state.discovery.failures.len(),
+        })?;
+    discovery::replay(task, &state.chain, &c.discovery, c.sigma, c.seed, f)
+}
+
+/// Whether `sim` is where a recovery aimed at `target` should end: in its precondition, or for
+/// the goal with the door open.
+pub fn reached(task: &Task, state: &TrainingState, sim: &Sim, target: usize) -> bool {
+    if target + 1 == state.targets() {
+        task.door_open(sim)
+    } else {
+        state.chain.preconditions[target].probability(&sim.world_state()) >= precondition::HOLDS_AT
+    }
+}
+
+/// The end state of recovery `theta` from `start`, its REPS return and whether it reached the
+/// target: R = 0.1 log f_{D+_j}(s') + 10 rho_j(s').
+pub fn rollout(
+    task: &Task,
+    state: &TrainingState,
+    start: &Sim,
+    target: usize,
+    theta: &[f64; RECOVERY_DIM],
+) -> Rollout {
+    let mut sim = start.clone();
+    let Ok(()) = task.run_recovery(&mut sim, theta);
+    let end = sim.world_state();
+    let rho = &state.chain.preconditions[target];
+    let ret = 0.1 * rho.log_density(&end).max(-1000.0) + 10.0 * rho.probability(&end);
+    if !ret.is_finite() {
+        // A state the densities cannot score (a simulation blow-up) is a failed rollout.
+        return Rollout {
+            ret: -100.0,
+            success: false,
+        };
+    }
+    Rollout {
+        ret,
+        success: reached(task, state, &sim, target),
+    }
+}

@@ -1,0 +1,56 @@
+"""reskill_recovery_trainer with a Ray cluster's address (its `ray` parameter): a goal from
+rclpy trains on the cluster (loopback, started and stopped here), streams its feedback, and
+ends with the model a local run writes, byte for byte; cancel stops the driver and keeps the
+checkpoint, and a resume goal finishes on the cluster."""
+
+import sys
+
+import pytest
+from rclpy.action import ActionClient
+
+from reskill_msgs.action import TrainRecoveries
+
+from conftest import ROOT, wait_for
+from test_trainer import TINY, result_of, send, trained_locally, trainer_process
+
+sys.path.insert(0, str(ROOT / "tests" / "ray"))
+from cluster import DRIVER_ENV, running  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    yield from running(workers=1)
+
+
+@pytest.fixture(scope="module")
+def trainer(ros_domain, cluster):
+    yield from trainer_process(ros_domain, "-p", f"ray:={cluster.address}",
+                               env_extra=DRIVER_ENV)
+
+
+@pytest.fixture(scope="module")
+def local(tmp_path_factory):
+    return trained_locally(tmp_path_factory.mktemp("local") / "model.json", 3)
+
+
+def test_a_goal_trains_on_the_cluster_to_the_local_model(rcl, trainer, local, tmp_path):
+    client = ActionClient(rcl, TrainRecoveries, "/reskill/train_recoveries")
+    out = tmp_path / "m.json"
+    feedback = []
+    goal = TrainRecoveries.Goal(profile=TINY, budget=3, seed=-1, out=str(out))
+    h = send(rcl, client, goal, lambda f: feedback.append(f.feedback.progress))
+    wait_for(lambda: feedback, 600, "the first query's feedback", spin=rcl)
+    cancel = h.cancel_goal_async()
+    wait_for(cancel.done, 20, "cancel response", spin=rcl)
+    res = result_of(rcl, h)
+    assert res.status == 5, res  # CANCELED
+    assert "stopped after" in res.result.message and not out.exists()
+    goal.resume = True
+    h = send(rcl, client, goal, lambda f: feedback.append(f.feedback.progress))
+    res = result_of(rcl, h).result
+    assert res.success, res.message
+    assert out.read_bytes() == local
+    # Every query was reported once: those before the cancel, then the rest.
+    queries = [f.query for f in feedback]
+    assert queries == sorted(set(queries)) and queries[-1] == 2, queries
+    client.destroy()
