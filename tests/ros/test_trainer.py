@@ -6,6 +6,7 @@ skill graph is drawn as `reskill report --graph` draws it."""
 import hashlib
 import json
 import subprocess
+from pathlib import Path
 
 import pytest
 from rclpy.action import ActionClient
@@ -65,6 +66,18 @@ def result_of(rcl, handle, timeout=600):
     return r.result()
 
 
+def cancel_after_the_first_query(rcl, client, goal, feedback):
+    """Sends `goal`, cancels it once its first query's feedback (into `feedback`) came, and
+    checks that it ended canceled, with no model file."""
+    h = send(rcl, client, goal, lambda f: feedback.append(f.feedback.progress))
+    wait_for(lambda: feedback, 600, "the first query's feedback", spin=rcl)
+    cancel = h.cancel_goal_async()
+    wait_for(cancel.done, 20, "cancel response", spin=rcl)
+    res = result_of(rcl, h)
+    assert res.status == 5, res  # CANCELED
+    assert "stopped after" in res.result.message and not Path(goal.out).exists()
+
+
 def test_a_goal_streams_feedback_and_announces_its_model(rcl, trainer, tmp_path):
     models = []
     rcl.create_subscription(ModelInfo, "/reskill/model", models.append, LATCHED)
@@ -95,15 +108,8 @@ def test_cancel_keeps_the_checkpoint_and_resume_ends_with_the_straight_model(
         rcl, trainer, tmp_path, straight):
     client = ActionClient(rcl, TrainRecoveries, "/reskill/train_recoveries")
     out = tmp_path / "m.json"
-    feedback = []
     goal = TrainRecoveries.Goal(profile=TINY, budget=4, seed=-1, out=str(out))
-    h = send(rcl, client, goal, lambda f: feedback.append(f.feedback))
-    wait_for(lambda: feedback, 600, "the first query's feedback", spin=rcl)
-    cancel = h.cancel_goal_async()
-    wait_for(cancel.done, 20, "cancel response", spin=rcl)
-    res = result_of(rcl, h)
-    assert res.status == 5, res  # CANCELED
-    assert "stopped after" in res.result.message and not out.exists()
+    cancel_after_the_first_query(rcl, client, goal, [])
     assert (tmp_path / "m.json.ckpt").exists()
     goal.resume = True
     h = send(rcl, client, goal)

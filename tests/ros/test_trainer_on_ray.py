@@ -10,8 +10,9 @@ from rclpy.action import ActionClient
 
 from reskill_msgs.action import TrainRecoveries
 
-from conftest import ROOT, wait_for
-from test_trainer import TINY, result_of, send, trained_locally, trainer_process
+from conftest import ROOT
+from test_trainer import (TINY, cancel_after_the_first_query, result_of, send, trained_locally,
+                          trainer_process)
 
 sys.path.insert(0, str(ROOT / "tests" / "ray"))
 from cluster import DRIVER_ENV, running  # noqa: E402
@@ -38,13 +39,7 @@ def test_a_goal_trains_on_the_cluster_to_the_local_model(rcl, trainer, local, tm
     out = tmp_path / "m.json"
     feedback = []
     goal = TrainRecoveries.Goal(profile=TINY, budget=3, seed=-1, out=str(out))
-    h = send(rcl, client, goal, lambda f: feedback.append(f.feedback.progress))
-    wait_for(lambda: feedback, 600, "the first query's feedback", spin=rcl)
-    cancel = h.cancel_goal_async()
-    wait_for(cancel.done, 20, "cancel response", spin=rcl)
-    res = result_of(rcl, h)
-    assert res.status == 5, res  # CANCELED
-    assert "stopped after" in res.result.message and not out.exists()
+    cancel_after_the_first_query(rcl, client, goal, feedback)
     goal.resume = True
     h = send(rcl, client, goal, lambda f: feedback.append(f.feedback.progress))
     res = result_of(rcl, h).result
