@@ -362,7 +362,10 @@ where
     // server (loading a model) may answer an earlier one late, and refuse the later ones as one
     // under way: the goal is whichever it accepted. Each reply is read once from the goal
     // service and matched against every request sent (the action client's
-    // receive_goal_response would discard the replies to the other requests).
+    // receive_goal_response would discard the replies to the other requests). A reply sent
+    // before the server's reply writer had matched this client is lost for good, while the goal
+    // runs: the server's goal statuses (latched) name it too, so a goal they list is taken as
+    // accepted rather than sent again to run twice.
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut sent = Vec::new();
     let mut refused = 0;
@@ -387,6 +390,15 @@ where
                     break 'sent *id;
                 }
                 refused += 1;
+            }
+            while let Ok(Some(statuses)) = client.receive_status() {
+                if let Some(s) = statuses
+                    .status_list
+                    .iter()
+                    .find(|s| sent.iter().any(|(_, id)| *id == s.goal_info.goal_id))
+                {
+                    break 'sent s.goal_info.goal_id;
+                }
             }
             anyhow::ensure!(
                 refused < sent.len(),
