@@ -38,6 +38,7 @@ use reskill_msgs::tf2_msgs::TFMessage;
 use reskill_msgs::visualization_msgs::MarkerArray;
 use reskill_msgs::{RosService, RosType};
 use ros2_client::action::{GoalId, GoalInfo, GoalStatusEnum};
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::ros2::LogLevel;
 use ros2_client::{
     Node, ParameterValue, Publisher, RmwRequestId, Server, ServiceMapping, Subscription,
@@ -180,6 +181,9 @@ struct Episode {
 /// or none heard for `lockstep_timeout` of wall time, it runs in real time, as the arm would.
 struct Pace {
     next_wall: Instant,
+    /// Wakes a lockstep wait when an equilibrium pose arrives.
+    commands: Poll,
+    events: Events,
     /// Stamp of the last equilibrium pose (ns).
     last_command_ns: Option<i64>,
     waiting_since: Option<Instant>,
@@ -328,9 +332,13 @@ impl SimNode {
             "equilibrium_pose_topic",
             PoseStamped::type_name(),
         )?;
-        let equilibrium = node
+        let mut equilibrium = node
             .create_subscription(&eq, Some(ros::reliable(100)))
             .map_err(|e| anyhow::anyhow!("equilibrium pose: {e:?}"))?;
+        let commands = Poll::new()?;
+        commands
+            .registry()
+            .register(&mut equilibrium, Token(0), Interest::READABLE)?;
         let reset = node
             .create_server(
                 ServiceMapping::Enhanced,
@@ -391,6 +399,8 @@ impl SimNode {
             active: None,
             pace: Pace {
                 next_wall: Instant::now(),
+                commands,
+                events: Events::with_capacity(8),
                 last_command_ns: None,
                 waiting_since: None,
             },
@@ -475,7 +485,12 @@ impl SimNode {
             if current {
                 let since = *self.pace.waiting_since.get_or_insert(now);
                 if now - since <= Duration::from_secs_f64(self.live("lockstep_timeout", 1.0)) {
-                    std::thread::sleep(Duration::from_micros(20));
+                    // Woken by the next command; the short timeout keeps the services and the
+                    // gripper's goals, which arrive on other readers, served meanwhile.
+                    let _ = self
+                        .pace
+                        .commands
+                        .poll(&mut self.pace.events, Some(Duration::from_micros(200)));
                     return false;
                 }
                 // The commander went quiet: run on rather than hang.
