@@ -4,7 +4,9 @@
 
 use super::plan::Planner;
 use super::preflight::Preflight;
-use super::{EXECUTOR_STREAM, HOLD_STEP, Job, Report, event_of, facts};
+use super::{
+    EXECUTOR_STREAM, HOLD_STEP, JUDGEMENT_LAG, JUDGEMENT_STALL, Job, Report, event_of, facts,
+};
 use crate::bag::episode::EpisodeBags;
 use crate::franka::{FrankaRobot, GraspCheck, Limits, MinRates, Names};
 use crate::markers;
@@ -29,6 +31,7 @@ use reskill_msgs::std_msgs::Header;
 use reskill_msgs::visualization_msgs::MarkerArray;
 use reskill_msgs::{RosService, RosType};
 use ros2_client::action::GoalStatusEnum;
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Client, Node, Publisher, ServiceMapping, Subscription};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -57,6 +60,9 @@ pub(super) struct Arm {
     beliefs: Subscription<Belief>,
     symbolic: Subscription<SymbolicState>,
     failure_modes: Subscription<FailureMode>,
+    /// Wakes a wait for judgements when one of the three arrives.
+    judgements: Poll,
+    judgement_events: Events,
     events: Publisher<SkillEvent>,
     /// The sim's reset, unless the arm is a real one.
     reset: Option<Client<ResetEpisodeRequest, ResetEpisodeResponse>>,
@@ -181,24 +187,29 @@ impl Arm {
             rates,
         )?;
         let qos = ros::reliable(1000);
-        let beliefs = subscribe(
+        let mut beliefs = subscribe(
             node,
             &values.string("belief_topic"),
             Belief::type_name(),
             qos.clone(),
         )?;
-        let symbolic = subscribe(
+        let mut symbolic = subscribe(
             node,
             &values.string("symbolic_state_topic"),
             SymbolicState::type_name(),
             qos.clone(),
         )?;
-        let failure_modes = subscribe(
+        let mut failure_modes = subscribe(
             node,
             &values.string("failure_mode_topic"),
             FailureMode::type_name(),
             qos,
         )?;
+        let judgements = Poll::new()?;
+        let registry = judgements.registry();
+        registry.register(&mut beliefs, Token(0), Interest::READABLE)?;
+        registry.register(&mut symbolic, Token(1), Interest::READABLE)?;
+        registry.register(&mut failure_modes, Token(2), Interest::READABLE)?;
         let events = advertise(
             node,
             &values.string("skill_events_topic"),
@@ -224,6 +235,8 @@ impl Arm {
             beliefs,
             symbolic,
             failure_modes,
+            judgements,
+            judgement_events: Events::with_capacity(8),
             events,
             reset,
             protocol: values.string("estimator") == "protocol",
@@ -603,6 +616,13 @@ impl Arm {
     /// model. The arm holds its target while they come. A belief is of this task when it names
     /// the task's start: one stamped after the start but made before the estimator had the start
     /// event (it comes after the reset) holds the counts of the task before.
+    ///
+    /// The decision is taken `JUDGEMENT_LAG` after its belief's stamp, and robot time runs on
+    /// no further than that past any instant whose belief could be the one and has not been
+    /// heard: both are robot times, so in lockstep the instant the next skill starts does not
+    /// hang on how fast the judgements travelled (a busy machine would otherwise hold the arm
+    /// longer), and episodes through the nodes repeat. A stream that stalls for
+    /// `JUDGEMENT_STALL` is not waited on further: the arm holds on in robot time.
     fn judged(&mut self, actions: u32, job: &Job, judge: bool) -> Result<Judged, Halt> {
         let after = self.robot.now_ns();
         let needed = if self.protocol {
@@ -610,19 +630,31 @@ impl Arm {
         } else {
             1
         };
+        let lag = (JUDGEMENT_LAG * 1e9) as i64;
         let sha = job.model.as_ref().map(|m| m.info.sha256.as_str());
         let deadline = Instant::now() + self.timeout;
+        // The estimator's beliefs come in stamp order: all up to this one have been heard.
+        let mut heard_ns = i64::MIN;
+        let mut heard_observations = 0;
+        let step_ns = (self.task.scene.physics.dt * 1e9) as i64;
         let mut belief: Option<Belief> = None;
         let mut symbolic: Option<SymbolicState> = None;
+        let mut mode: Option<FailureMode> = None;
         let mut waiting = "belief";
+        let mut stalled: Option<Instant> = None;
         while Instant::now() < deadline {
             if job.stop.load(Ordering::Relaxed) {
                 return Err(Halt::Canceled);
             }
-            while belief.is_none()
-                && let Ok(Some((b, _))) = self.beliefs.take()
-            {
-                if b.actions == actions
+            while let Ok(Some((b, _))) = self.beliefs.take() {
+                heard_ns = heard_ns.max(b.header.stamp.to_nanos());
+                heard_observations = if b.actions == actions && b.task_start == self.task_start {
+                    u64::from(b.observations)
+                } else {
+                    0
+                };
+                if belief.is_none()
+                    && b.actions == actions
                     && b.task_start == self.task_start
                     && u64::from(b.observations) >= needed
                     && b.header.stamp.to_nanos() >= after
@@ -630,48 +662,73 @@ impl Arm {
                     if let Err(why) = crate::monitor::finite_state(&b.state) {
                         return Err(Halt::Failed(format!("belief refused: {why}")));
                     }
-                    if !judge {
-                        return Ok(Judged {
-                            belief: b,
-                            symbolic: None,
-                            mode: None,
-                        });
-                    }
                     belief = Some(b);
                     waiting = "symbolic state";
                 }
             }
-            if let Some(b) = &belief {
+            if let Some(b) = belief.as_ref().filter(|_| judge) {
                 let stamp = b.header.stamp.to_nanos();
                 while symbolic.is_none()
                     && let Ok(Some((s, _))) = self.symbolic.take()
                 {
                     if s.header.stamp.to_nanos() == stamp && Some(s.model_sha256.as_str()) == sha {
-                        if !s.failure {
-                            return Ok(Judged {
-                                belief: b.clone(),
-                                symbolic: Some(s),
-                                mode: None,
-                            });
+                        if s.failure {
+                            waiting = "failure mode";
                         }
                         symbolic = Some(s);
-                        waiting = "failure mode";
                     }
                 }
-                if symbolic.is_some() {
-                    while let Ok(Some((m, _))) = self.failure_modes.take() {
+                if symbolic.as_ref().is_some_and(|s| s.failure) {
+                    while mode.is_none()
+                        && let Ok(Some((m, _))) = self.failure_modes.take()
+                    {
                         if m.header.stamp.to_nanos() == stamp
                             && Some(m.model_sha256.as_str()) == sha
                         {
-                            return Ok(Judged {
-                                belief: b.clone(),
-                                symbolic,
-                                mode: Some(m),
-                            });
+                            mode = Some(m);
                         }
                     }
                 }
             }
+            let now = self.robot.now_ns();
+            let hold = match &belief {
+                Some(b) if now >= b.header.stamp.to_nanos() + lag => {
+                    let judged =
+                        !judge || mode.is_some() || symbolic.as_ref().is_some_and(|s| !s.failure);
+                    if judged {
+                        return Ok(Judged {
+                            belief: b.clone(),
+                            symbolic,
+                            mode,
+                        });
+                    }
+                    true
+                }
+                Some(_) => false,
+                // The belief decided on is stamped no sooner than one step per observation it
+                // needs after the action (the sim perceives at most once a physics step; the
+                // action's event is stamped a step or two before `after` at most), nor than one
+                // per observation the latest belief heard still lacked: the arm runs on until
+                // it could have come.
+                None => {
+                    let lacking = |n: u64| (n as i64).saturating_mul(step_ns);
+                    let mut earliest = after + lacking(needed.saturating_sub(3));
+                    if heard_observations > 0 {
+                        earliest = earliest.max(
+                            heard_ns
+                                .saturating_add(lacking(needed - heard_observations.min(needed))),
+                        );
+                    }
+                    heard_ns < now - lag && earliest <= now - lag
+                }
+            };
+            if hold && stalled.get_or_insert_with(Instant::now).elapsed() < JUDGEMENT_STALL {
+                let _ = self
+                    .judgements
+                    .poll(&mut self.judgement_events, Some(Duration::from_millis(1)));
+                continue;
+            }
+            stalled = None;
             Stoppable {
                 robot: &mut self.robot,
                 stop: &job.stop,
