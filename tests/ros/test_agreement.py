@@ -58,3 +58,31 @@ def test_every_strategy_through_the_nodes_agrees_with_in_process(ros_domain, tmp
             assert abs(r["nodes_cost_m"] / r["in_process_cost_m"] - 1) < 0.1, r
     # The table says the same, and where the model and logs are.
     assert "| learned |" in out and str(model) in out
+
+
+def test_episodes_through_the_nodes_repeat(ros_domain, tmp_path):
+    """The executor decides at fixed robot times after its beliefs' stamps, so two runs of the
+    same episodes through the nodes (lockstep) open the same doors along the same paths, however
+    fast the judgements travelled in each. Before, the arm held for as long as they took: the
+    strategies' travel moved by a few per cent from run to run. One episode in the two runs may
+    still differ (a stall of the machine past the estimator's reorder window)."""
+    model = tmp_path / "model.json"
+    subprocess.run([str(BIN / "reskill"), "train", "--config", TINY, "--out", str(model)],
+                   check=True, capture_output=True, timeout=600)
+    runs = []
+    for i in range(2):
+        logs = tmp_path / f"logs{i}"
+        p = start([str(BIN / "reskill"), "launch", "--model", str(model), "--evaluate",
+                   "--door-sensing", "--seeds", "1", "--episodes", "5", "--logs", str(logs)],
+                  ros_domain, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        out, _ = p.communicate(timeout=900)
+        assert p.returncode == 0, out
+        runs.append(json.loads((logs / "evaluation.json").read_text()))
+    first, second = runs
+    assert [r["strategy"] for r in first] == [r["strategy"] for r in second] == STRATEGIES
+    differing = [(a, b) for a, b in zip(first, second)
+                 if a["nodes_success"] != b["nodes_success"]
+                 or abs(a["nodes_cost_m"] - b["nodes_cost_m"]) > 1e-3 * a["nodes_cost_m"]]
+    assert len(differing) <= 1, differing
+    for a, b in differing:
+        assert abs(a["nodes_success"] - b["nodes_success"]) * 5 <= 1 + 1e-9, (a, b)
