@@ -12,6 +12,8 @@ import json
 import math
 import subprocess
 
+import pytest
+
 from conftest import BIN, ROOT, start
 
 TINY = str(ROOT / "tests" / "data" / "train-tiny.yaml")
@@ -30,18 +32,29 @@ def within(a, b, n, episodes=1):
     return abs(a - b) <= max(2 * se, episodes / n) + 1e-9
 
 
-def test_every_strategy_through_the_nodes_agrees_with_in_process(ros_domain, tmp_path):
-    model = tmp_path / "model.json"
-    subprocess.run([str(BIN / "reskill"), "train", "--config", TINY, "--out", str(model)],
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    """The tiny test model, trained once for the module's tests."""
+    path = tmp_path_factory.mktemp("agreement") / "model.json"
+    subprocess.run([str(BIN / "reskill"), "train", "--config", TINY, "--out", str(path)],
                    check=True, capture_output=True, timeout=600)
+    return path
+
+
+def evaluate(model, domain, logs, seeds, episodes):
+    """`reskill launch --evaluate --door-sensing` of `model`: its rows and its output."""
     p = start([str(BIN / "reskill"), "launch", "--model", str(model), "--evaluate",
-               "--door-sensing", "--seeds", str(SEEDS), "--episodes", str(EPISODES), "--logs",
-               str(tmp_path / "logs")], ros_domain,
-              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+               "--door-sensing", "--seeds", str(seeds), "--episodes", str(episodes), "--logs",
+               str(logs)], domain, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     out, _ = p.communicate(timeout=1500)
     assert p.returncode == 0, out
-    rows = json.loads((tmp_path / "logs" / "evaluation.json").read_text())
+    rows = json.loads((logs / "evaluation.json").read_text())
     assert [r["strategy"] for r in rows] == STRATEGIES
+    return rows, out
+
+
+def test_every_strategy_through_the_nodes_agrees_with_in_process(model, ros_domain, tmp_path):
+    rows, out = evaluate(model, ros_domain, tmp_path / "logs", SEEDS, EPISODES)
     for r in rows:
         assert r["episodes"] == N
         a, b = r["nodes_success"], r["in_process_success"]
@@ -60,29 +73,18 @@ def test_every_strategy_through_the_nodes_agrees_with_in_process(ros_domain, tmp
     assert "| learned |" in out and str(model) in out
 
 
-def test_episodes_through_the_nodes_repeat(ros_domain, tmp_path):
+def test_episodes_through_the_nodes_repeat(model, ros_domain, tmp_path):
     """The executor decides at fixed robot times after its beliefs' stamps, so two runs of the
     same episodes through the nodes (lockstep) open the same doors along the same paths, however
     fast the judgements travelled in each. Before, the arm held for as long as they took: the
     strategies' travel moved by a few per cent from run to run. One episode in the two runs may
     still differ (a stall of the machine past the estimator's reorder window)."""
-    model = tmp_path / "model.json"
-    subprocess.run([str(BIN / "reskill"), "train", "--config", TINY, "--out", str(model)],
-                   check=True, capture_output=True, timeout=600)
-    runs = []
-    for i in range(2):
-        logs = tmp_path / f"logs{i}"
-        p = start([str(BIN / "reskill"), "launch", "--model", str(model), "--evaluate",
-                   "--door-sensing", "--seeds", "1", "--episodes", "5", "--logs", str(logs)],
-                  ros_domain, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        out, _ = p.communicate(timeout=900)
-        assert p.returncode == 0, out
-        runs.append(json.loads((logs / "evaluation.json").read_text()))
-    first, second = runs
-    assert [r["strategy"] for r in first] == [r["strategy"] for r in second] == STRATEGIES
+    n = 5
+    first, second = (evaluate(model, ros_domain, tmp_path / f"logs{i}", 1, n)[0]
+                     for i in range(2))
     differing = [(a, b) for a, b in zip(first, second)
                  if a["nodes_success"] != b["nodes_success"]
                  or abs(a["nodes_cost_m"] - b["nodes_cost_m"]) > 1e-3 * a["nodes_cost_m"]]
     assert len(differing) <= 1, differing
     for a, b in differing:
-        assert abs(a["nodes_success"] - b["nodes_success"]) * 5 <= 1 + 1e-9, (a, b)
+        assert abs(a["nodes_success"] - b["nodes_success"]) * n <= 1 + 1e-9, (a, b)

@@ -648,14 +648,14 @@ impl Arm {
             }
             while let Ok(Some((b, _))) = self.beliefs.take() {
                 heard_ns = heard_ns.max(b.header.stamp.to_nanos());
-                heard_observations = if b.actions == actions && b.task_start == self.task_start {
+                let of_this_action = b.actions == actions && b.task_start == self.task_start;
+                heard_observations = if of_this_action {
                     u64::from(b.observations)
                 } else {
                     0
                 };
                 if belief.is_none()
-                    && b.actions == actions
-                    && b.task_start == self.task_start
+                    && of_this_action
                     && u64::from(b.observations) >= needed
                     && b.header.stamp.to_nanos() >= after
                 {
@@ -714,10 +714,8 @@ impl Arm {
                     let lacking = |n: u64| (n as i64).saturating_mul(step_ns);
                     let mut earliest = after + lacking(needed.saturating_sub(3));
                     if heard_observations > 0 {
-                        earliest = earliest.max(
-                            heard_ns
-                                .saturating_add(lacking(needed - heard_observations.min(needed))),
-                        );
+                        let still = needed.saturating_sub(heard_observations);
+                        earliest = earliest.max(heard_ns.saturating_add(lacking(still)));
                     }
                     heard_ns < now - lag && earliest <= now - lag
                 }

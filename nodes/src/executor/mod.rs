@@ -48,9 +48,10 @@ const EXECUTOR_STREAM: u64 = 0x6578_6563_0000_0000;
 /// How long the arm holds while a judgement is awaited, per wait (s of robot time).
 const HOLD_STEP: f64 = 0.02;
 
-/// How far (s of robot time) the arm runs ahead of the beliefs heard while a judgement is
-/// awaited, and how long after its belief's stamp a decision is taken: the estimator's reorder
-/// window and the monitor's and classifier's hops fit in it on an idle machine.
+/// How long after its belief's stamp (s of robot time) a decision is taken, and how far the arm
+/// runs past an instant whose belief could be the one decided on before that belief is heard:
+/// the estimator's reorder window and the monitor's and classifier's hops fit in it on an idle
+/// machine.
 const JUDGEMENT_LAG: f64 = 0.04;
 
 /// How long (wall time) a judgement stream that has stalled is waited on before the arm holds
