@@ -6,7 +6,8 @@
 //! runs learned episodes at sigma 2 cm through /reskill/execute_task, timing on arrival here:
 //! every belief to the symbolic state of the same stamp (the monitor's turn), and every failure
 //! the executor acted on, from the symbolic state that judged it to the first equilibrium pose
-//! after the executor's feedback naming the recovery (the classifier's and the executor's turn).
+//! after the executor's feedback naming the recovery (the classifier's and the executor's turn);
+//! and the wall time per control period, apart from the gaps between episodes.
 
 use reskill_msgs::RosType;
 use reskill_msgs::geometry_msgs::PoseStamped;
@@ -189,6 +190,24 @@ fn main() -> anyhow::Result<()> {
         })
         .collect();
     report("failure state -> recovery command", recovery);
+    // Where the wall time went: the commanded control periods (one equilibrium pose each), and
+    // the gaps of over 20 ms between them, which are the episodes' resets, goals and results.
+    let gaps: Vec<f64> = a
+        .poses
+        .windows(2)
+        .map(|w| w[1].duration_since(w[0]).as_secs_f64())
+        .filter(|&g| g > 0.02)
+        .collect();
+    let between: f64 = gaps.iter().sum();
+    let periods = a.poses.len();
+    if let (Some(first), Some(last)) = (a.poses.first(), a.poses.last()) {
+        let span = last.duration_since(*first).as_secs_f64() - between;
+        println!(
+            "{periods} control periods in {span:.1} s ({:.0} us each); {} gaps over 20 ms, {between:.1} s in all",
+            1e6 * span / periods as f64,
+            gaps.len()
+        );
+    }
     println!(
         "{episodes} learned episodes through the nodes in {wall:.1} s ({:.0} episodes/min)",
         60.0 * episodes as f64 / wall

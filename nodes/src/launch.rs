@@ -48,6 +48,9 @@ const EDGES: [(&str, usize, usize); 7] = [
     ("/reskill/model", 1, 3),
 ];
 
+/// How long a new action client waits for discovery to match it with its server.
+const MATCH_TIMEOUT: Duration = Duration::from_secs(10);
+
 /// Which end of a topic the cell must have.
 enum Side {
     Publisher,
@@ -329,14 +332,27 @@ impl NodeSet {
             feedback_subscription: ros::reliable(100),
             status_subscription: ros::latched(),
         };
-        self.node
+        let client = self
+            .node
             .create_action_client(
                 ServiceMapping::Enhanced,
                 &ros::name(name)?,
                 &A::type_name(),
                 qos,
             )
-            .map_err(|e| anyhow::anyhow!("action client {name}: {e:?}"))
+            .map_err(|e| anyhow::anyhow!("action client {name}: {e:?}"))?;
+        // A goal sent before discovery has matched the server is lost and sent again only 5 s
+        // later (`call`): wait for the goal and result services first, a while at most.
+        smol::block_on(smol::future::or(
+            async {
+                client.goal_client().wait_for_service(&self.node).await;
+                client.result_client().wait_for_service(&self.node).await;
+            },
+            async {
+                smol::Timer::after(MATCH_TIMEOUT).await;
+            },
+        ));
+        Ok(client)
     }
 }
 
