@@ -179,12 +179,17 @@ def test_an_exact_estimate_opens_the_door_naming_each_skill(rcl, executor):
     assert framed[1:-1] == [("nominal", s, b) for s in NOMINAL for b in (True, False)]
     stamps = [e.header.stamp.sec + 1e-9 * e.header.stamp.nanosec for e in events]
     assert stamps == sorted(stamps)
-    # The beliefs after the task's start name it; none names another task.
+    # The beliefs after the task's start name it from the first that does on. (Before it, a
+    # belief stamped after the start may still hold the previous task's counts: the estimator
+    # had its states before the start event, which the executor sends after the reset.)
     start = events[0].header.stamp
-    named = {(b.task_start.sec, b.task_start.nanosec) for b in beliefs
-             if (b.header.stamp.sec, b.header.stamp.nanosec) > (start.sec, start.nanosec)
-             and b.actions > 0}
-    assert named == {(start.sec, start.nanosec)}, named
+    this = (start.sec, start.nanosec)
+    after = sorted(((b.header.stamp.sec, b.header.stamp.nanosec),
+                    (b.task_start.sec, b.task_start.nanosec)) for b in beliefs
+                   if (b.header.stamp.sec, b.header.stamp.nanosec) > this and b.actions > 0)
+    named = [task for _, task in after]
+    assert this in named, named
+    assert set(named[named.index(this):]) == {this}, named
     # No door sensing (config/nodes.yaml): the estimator tracked the door from the arm. Where it
     # believed the door open, the sim's truth at the same instant agrees to 0.1 rad.
     end = events[-1].header.stamp
