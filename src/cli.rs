@@ -1,4 +1,5 @@
-//! Command-line arguments `reskill` shares with the executables it runs on the ROS side.
+//! Command-line arguments `reskill` shares with the executables it runs on the ROS side, and
+//! the error line they all print.
 
 use crate::config::SceneConfig;
 use crate::robot::skills::SkillSet;
@@ -48,4 +49,47 @@ pub struct EvaluateArgs {
     pub ray: Option<String>,
     #[command(flatten)]
     pub task: ConfigArgs,
+}
+
+/// An error as `reskill` and its executables print it: the error, then each cause its text does
+/// not already end with. reskill's errors end their own message with their cause, so a chain
+/// printer (`{:#}`) would print that cause twice; a cause added by `anyhow::Context` is kept.
+pub fn error_message(e: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in e.chain() {
+        let cause = cause.to_string();
+        if message.ends_with(&cause) {
+            continue;
+        }
+        if !message.is_empty() {
+            message.push_str(": ");
+        }
+        message.push_str(&cause);
+    }
+    message
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{ConfigError, SceneConfig};
+
+    #[test]
+    fn an_error_names_each_cause_once() {
+        let missing = std::path::Path::new("/nonexistent/scene.yaml");
+        let e = anyhow::Error::from(SceneConfig::load(missing).unwrap_err());
+        assert!(matches!(
+            e.downcast_ref::<ConfigError>(),
+            Some(ConfigError::Read { .. })
+        ));
+        let m = error_message(&e.context("loading the task"));
+        assert!(
+            m.starts_with("loading the task: /nonexistent/scene.yaml: cannot read: "),
+            "{m}"
+        );
+        assert_eq!(m.matches("(os error 2)").count(), 1, "{m}");
+        // A cause the message does not end with is printed after it.
+        let e = anyhow::Error::from(std::io::Error::other("disk full")).context("writing out.json");
+        assert_eq!(error_message(&e), "writing out.json: disk full");
+    }
 }

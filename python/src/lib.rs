@@ -26,12 +26,12 @@ create_exception!(
     "An error of reskill, with the message its command line prints for it."
 );
 
-/// The message the command line prints for `e` (the error and its causes).
+/// The message the command line prints for `e` (the error and its causes, each once).
 fn message<E>(e: E) -> String
 where
     E: std::error::Error + Send + Sync + 'static,
 {
-    format!("{:#}", anyhow::Error::from(e))
+    reskill::cli::error_message(&anyhow::Error::from(e))
 }
 
 fn error<E>(e: E) -> PyErr

@@ -78,7 +78,7 @@ fn serve(commands: Receiver<Command>, replies: Sender<Result<String, String>>) {
                 Ok(any) => !any,
                 Err(e) => {
                     if let Some((path, _)) = recording.take() {
-                        broken = Some(format!("bag {}: {e:#}", path.display()));
+                        broken = Some(bag_error(&path, &e));
                     }
                     true
                 }
@@ -114,8 +114,13 @@ fn serve(commands: Receiver<Command>, replies: Sender<Result<String, String>>) {
     }
 }
 
+/// What went wrong with the bag at `path`, for the episode's result.
+fn bag_error(path: &std::path::Path, e: &anyhow::Error) -> String {
+    format!("bag {}: {}", path.display(), reskill::cli::error_message(e))
+}
+
 fn start(recorder: &mut Option<Recorder>, path: &std::path::Path) -> Result<Recording, String> {
-    let why = |e: anyhow::Error| format!("bag {}: {e:#}", path.display());
+    let why = |e: anyhow::Error| bag_error(path, &e);
     if recorder.is_none() {
         let r = Recorder::new("reskill_skill_executor_recorder", &record::TOPICS).map_err(why)?;
         let deadline = Instant::now() + DISCOVERY;
@@ -149,7 +154,7 @@ fn finish(
     mut bag: Recording,
     facts: Vec<(String, String)>,
 ) -> Result<String, String> {
-    let why = |e: anyhow::Error| format!("bag {}: {e:#}", path.display());
+    let why = |e: anyhow::Error| bag_error(&path, &e);
     let until = Instant::now() + LINGER;
     while Instant::now() < until {
         if !recorder.drain(Some(&mut bag)).map_err(why)? {

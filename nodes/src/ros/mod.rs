@@ -210,7 +210,7 @@ pub fn command(
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("{name}: {e:#}");
+            eprintln!("{name}: {}", reskill::cli::error_message(&e));
             std::process::ExitCode::from(2)
         }
     }
