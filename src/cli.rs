@@ -72,7 +72,7 @@ pub fn error_message(e: &anyhow::Error) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{ConfigError, SceneConfig};
+    use crate::config::ConfigError;
 
     #[test]
     fn an_error_names_each_cause_once() {
