@@ -402,14 +402,14 @@ fn bad_model_files_are_rejected_with_the_reason() {
     );
 
     let version = dir.join("version.json");
-    std::fs::write(&version, text.replacen("\"version\":1", "\"version\":7", 1)).unwrap();
+    std::fs::write(&version, text.replacen("\"version\":2", "\"version\":7", 1)).unwrap();
     assert!(matches!(
         Model::load(&version),
         Err(ModelError::Version { found: 7, .. })
     ));
     assert_input_error(
         &reskill(&["evaluate", "--model", version.to_str().unwrap()]),
-        &["version 7", "reads version 1"],
+        &["version 7", "reads version 2"],
     );
 
     let other = dir.join("other.json");

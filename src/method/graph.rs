@@ -5,9 +5,12 @@
 //! States: preconditions rho_0..rho_{k-1} and the goal rho_k (value 0), failure modes
 //! f_0..f_{m-1}, and an absorbing Fail state (value -c_fail). Nominal skill i runs from rho_i and
 //! on success reaches rho_{i+1}; on failure the world lands in failure mode m with probability
-//! p[i][m]. A recovery (m, j) runs from f_m towards rho_j and on failure ends in Fail. Besides the
-//! learned recoveries, a failure mode can have hand-engineered ones as edges (each aimed at one
-//! precondition, with its own validated q): value iteration then chooses among all of them.
+//! p[i][m]. A recovery (m, j) runs from f_m towards rho_j and is validated through the nominal
+//! skill j after it (a precondition reached where that skill fails again is no recovery): with
+//! probability q it is in rho_{j+1} two skills later (for the goal, j = k, in the goal after
+//! one), otherwise in Fail. Besides the learned recoveries, a failure mode can have
+//! hand-engineered ones as edges (each aimed at one precondition, with its own validated q):
+//! value iteration then chooses among all of them.
 
 use crate::method::heuristics::Heuristic;
 use serde::{Deserialize, Serialize};
@@ -73,8 +76,9 @@ pub struct SkillGraph {
     pub nominal_success: Vec<f64>,
     /// p[i][m]: probability of landing in failure mode m when skill i fails (k x m).
     pub failure_given_nominal: Vec<Vec<f64>>,
-    /// q[m][j]: success probability of the recovery from f_m to rho_j (m x (k+1), j == k is the
-    /// goal); `None` when there is no such recovery.
+    /// q[m][j]: success probability of the recovery from f_m to rho_j and, short of the goal,
+    /// of nominal skill j after it (m x (k+1), j == k is the goal); `None` when there is no such
+    /// recovery.
     pub recovery_success: Vec<Vec<Option<f64>>>,
     /// |f_m|: how many failure states each failure mode clusters (weights of the VoF).
     pub failure_sizes: Vec<f64>,
@@ -281,12 +285,22 @@ impl SkillGraph {
             )
     }
 
+    /// Value of having recovered to rho_j: the goal, or nominal skill j run from there and
+    /// succeeded (q counts both).
+    fn recovered_value(&self, j: usize, pre: &[f64]) -> f64 {
+        if j == self.preconditions() {
+            pre[j]
+        } else {
+            -self.step_cost + pre[j + 1]
+        }
+    }
+
     /// Bellman backup of a failure mode: the best recovery (the first of `edges` on ties), or
     /// Fail if none.
     fn failure_backup(&self, f: usize, pre: &[f64]) -> (f64, Option<Edge>) {
         let mut best: Option<(f64, Edge)> = None;
         for (edge, j, q) in self.edges(f) {
-            let v = -self.step_cost + q * pre[j] - (1.0 - q) * self.fail_cost;
+            let v = -self.step_cost + q * self.recovered_value(j, pre) - (1.0 - q) * self.fail_cost;
             if best.is_none_or(|(b, _)| v > b) {
                 best = Some((v, edge));
             }
@@ -448,9 +462,9 @@ mod tests {
     #[test]
     fn a_removed_recovery_hands_the_failure_mode_to_the_next_best() {
         // From the hand-solved chain above: the recovery to the goal (q 0.5) is best at -6; once
-        // it is removed only f0 -> rho1 (q 0.6) is left:
-        //   f = -1 + 0.6 b - 0.4 * 10,  b = -1 + 0.5 f  =>  f = -5.6 + 0.3 f = -8.
-        let mut g = chain(vec![None, Some(0.6), Some(0.5)]);
+        // it is removed only f0 -> rho1 (q 0.4, through skill 1 to the goal) is left:
+        //   f = -1 + 0.4 * (-1 + 0) - 0.6 * 10 = -7.4.
+        let mut g = chain(vec![None, Some(0.4), Some(0.5)]);
         assert_eq!(
             g.value_iteration().unwrap().best_recovery,
             vec![Some(Edge::Learned(2))]
@@ -458,7 +472,7 @@ mod tests {
         g.remove_recovery(0, Edge::Learned(2));
         let v = g.value_iteration().unwrap();
         assert_eq!(v.best_recovery, vec![Some(Edge::Learned(1))]);
-        assert!((v.failure_mode[0] + 8.0).abs() < EPS);
+        assert!((v.failure_mode[0] + 7.4).abs() < EPS);
         g.remove_recovery(0, Edge::Learned(1));
         g.remove_recovery(0, Edge::Learned(7));
         assert_eq!(g.value_iteration().unwrap().best_recovery, vec![None]);
@@ -478,7 +492,7 @@ mod tests {
             g.value_iteration().unwrap().best_recovery,
             vec![Some(Edge::Learned(2))]
         );
-        // At q 0.9 the cycle through rho0 is worth -3.62 / 0.46 = -7.87 < -6, so the learned
+        // At q 0.9 the cycle through rho0 is worth -3.8 / 0.55 = -6.91 < -6, so the learned
         // edge still wins; a retry to the goal at q 0.5 ties with it and wins the tie.
         g.heuristics = vec![vec![start(0.9)]];
         assert_eq!(
@@ -510,7 +524,7 @@ mod tests {
             v.best_recovery,
             vec![Some(Edge::Heuristic(Heuristic::RecoverToStart))]
         );
-        assert!((v.failure_mode[0] + 3.62 / 0.46).abs() < 1e-8);
+        assert!((v.failure_mode[0] + 3.8 / 0.55).abs() < 1e-8);
         assert!(g.without_heuristics().heuristics.is_empty());
         // An edge aimed past the goal is named.
         g.heuristics = vec![vec![HeuristicEdge {
@@ -531,12 +545,13 @@ mod tests {
 
     #[test]
     fn chain_with_recovery_cycle_back_to_start() {
-        // Only f0 -> rho0 with q = 0.9. With a = V(rho0), b = V(rho1), f = V(f0):
-        //   f = -1 + 0.9 a - 0.1 * 10 = -2 + 0.9 a
+        // Only f0 -> rho0 with q = 0.9, through skill 0 to rho1. With a = V(rho0), b = V(rho1),
+        // f = V(f0):
+        //   f = -1 + 0.9 (-1 + b) - 0.1 * 10 = -2.9 + 0.9 b
         //   b = -1 + 0.5 * 0 + 0.5 f
         //   a = -1 + 0.8 b + 0.2 f = -1.8 + 0.6 f
-        //   f = -2 + 0.9 (-1.8 + 0.6 f) = -3.62 + 0.54 f  =>  f = -3.62 / 0.46
-        let f = -3.62 / 0.46;
+        //   f = -2.9 + 0.9 (-1 + 0.5 f) = -3.8 + 0.45 f  =>  f = -3.8 / 0.55
+        let f = -3.8 / 0.55;
         let v = chain(vec![Some(0.9), None, None])
             .value_iteration()
             .unwrap();
@@ -548,19 +563,19 @@ mod tests {
 
     #[test]
     fn best_recovery_picks_the_better_target() {
-        // Goal with q = 0.5 gives -6; the cycle via rho0 would give -2 + 0.9 * (-1.8 + 0.6 * -6)
-        // = -6.86 under that policy, so the goal wins.
+        // Goal with q = 0.5 gives -6; the cycle via rho0 would give -2 + 0.9 * (-1 + V(rho1)),
+        // V(rho1) = -1 + 0.5 * -6 = -4, so -6.5 under that policy, and the goal wins.
         let v = chain(vec![Some(0.9), None, Some(0.5)])
             .value_iteration()
             .unwrap();
         assert_eq!(v.best_recovery, vec![Some(Edge::Learned(2))]);
         assert!((v.failure_mode[0] + 6.0).abs() < EPS);
-        // Goal with q = 0.1 gives -1 - 9 = -10 < -3.62 / 0.46 of the cycle, so the cycle wins.
+        // Goal with q = 0.1 gives -1 - 9 = -10 < -3.8 / 0.55 of the cycle, so the cycle wins.
         let v = chain(vec![Some(0.9), None, Some(0.1)])
             .value_iteration()
             .unwrap();
         assert_eq!(v.best_recovery, vec![Some(Edge::Learned(0))]);
-        assert!((v.failure_mode[0] + 3.62 / 0.46).abs() < 1e-8);
+        assert!((v.failure_mode[0] + 3.8 / 0.55).abs() < 1e-8);
     }
 
     #[test]
@@ -612,10 +627,10 @@ mod tests {
 
     #[test]
     fn certain_cycle_with_costs_does_not_converge() {
-        // rho0 always fails into f0, whose only recovery always returns to rho0: -2 per lap.
-        let mut g = chain(vec![Some(1.0), None]);
-        g.nominal_success = vec![0.0];
-        g.failure_given_nominal = vec![vec![1.0]];
+        // rho1 always fails into f0, whose only recovery always returns to rho0 and skill 0
+        // from there always reaches rho1 again: -3 per lap.
+        let mut g = chain(vec![Some(1.0), None, None]);
+        g.nominal_success = vec![1.0, 0.0];
         assert!(matches!(
             g.value_iteration(),
             Err(GraphError::NotConverged { .. })

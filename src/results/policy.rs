@@ -428,7 +428,8 @@ mod tests {
     use crate::method::graph::HeuristicEdge;
 
     /// One failure mode after each of two skills; from it, recoveries to rho_0 (q 0.9), rho_1
-    /// (q 0.6) and the goal (q 0.5), and a retry of the last skill to the goal (q 0.7).
+    /// (q 0.6) and the goal (q 0.5), and a retry of the last skill to the goal (q 0.7). Valued:
+    /// the retry -4, to rho_1 (through skill 1 to the goal) -5.6, to the goal -6, to rho_0 less.
     fn graph() -> SkillGraph {
         SkillGraph {
             nominal_success: vec![0.8, 0.5],
@@ -473,7 +474,7 @@ mod tests {
         let retry = Edge::Heuristic(Heuristic::Retry);
         assert_eq!(plan.best_recovery(0), Some(retry));
         plan.recovery_failed(0, retry).unwrap();
-        assert_eq!(plan.best_recovery(0), Some(Edge::Learned(2)));
+        assert_eq!(plan.best_recovery(0), Some(Edge::Learned(1)));
         assert_eq!(heuristic_choice(Heuristic::Retry, 1), Choice::Retry(1));
         assert_eq!(
             heuristic_choice(Heuristic::RecoverToPrev, 2),

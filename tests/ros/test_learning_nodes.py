@@ -315,7 +315,7 @@ def test_models_are_reloaded_while_running_and_a_corrupt_one_is_refused(rcl, ros
     for node in ["reskill_precondition_monitor", "reskill_failure_classifier"]:
         said(rosout, rcl, node, f"its sha256 is {second}, announced {'0' * 64}")
     corrupt = work / "corrupt.json"
-    corrupt.write_text('{"format": "reskill-model", "version": 1, "complete": true}')
+    corrupt.write_text('{"format": "reskill-model", "version": 2, "complete": true}')
     announce.publish(ModelInfo(path=str(corrupt), profile="tiny", loaded=True))
     for node in ["reskill_precondition_monitor", "reskill_failure_classifier"]:
         wait_for(lambda: any(m.name == node and "corrupt.json" in m.msg and

@@ -22,6 +22,9 @@ from reskill_msgs.msg import (Belief, FailureMode, ModelInfo, SkillEvent, Symbol
                               TrainingProgress, WorldState)
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
 
 from conftest import BIN, DOMAINS, ROOT, start
 
@@ -50,6 +53,10 @@ TYPES = {
     "reskill_msgs/msg/ModelInfo": ModelInfo,
     "reskill_msgs/msg/TrainingProgress": TrainingProgress,
     "rosgraph_msgs/msg/Clock": Clock,
+    # The view: the robot's description and frames and the markers (RViz, Foxglove).
+    "std_msgs/msg/String": String,
+    "tf2_msgs/msg/TFMessage": TFMessage,
+    "visualization_msgs/msg/MarkerArray": MarkerArray,
 }
 
 
@@ -89,7 +96,7 @@ def test_each_bag_says_which_episode_it_holds():
         assert f["reskill.seed"] == "5" and f["reskill.estimator"] == "protocol"
     # The episodes bags/README.md names, each the first of its kind the recording found.
     assert {n: FACTS[n]["reskill.episode"] for n in NAMES} == \
-        {"recovered-failure": "36", "success": "0", "unrecovered-failure": "1"}
+        {"recovered-failure": "20", "success": "0", "unrecovered-failure": "3"}
 
 
 def task_span_s(name):

@@ -150,7 +150,7 @@ def test_a_corrupt_model_is_refused_and_the_current_one_kept(rcl, trainer, tmp_p
     a = call(good)
     assert a.success and a.model.loaded and a.model.path == str(good), a.message
     bad = tmp_path / "corrupt.json"
-    bad.write_text('{"format": "reskill-model", "version": 1, "state": {')
+    bad.write_text('{"format": "reskill-model", "version": 2, "state": {')
     a = call(bad)
     assert not a.success and "corrupt.json" in a.message, a.message
     assert a.model.loaded and a.model.path == str(good), a.model

@@ -12,7 +12,8 @@ use std::path::{Path, PathBuf};
 /// What the `format` field of a model file says.
 pub const FORMAT: &str = "reskill-model";
 /// The version this reskill writes and reads.
-pub const VERSION: u32 = 1;
+/// Version 2: a recovery's q counts the nominal skill after it (`episodes::recovered`).
+pub const VERSION: u32 = 2;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {

@@ -1,5 +1,6 @@
 //! Training's episodes, each one job of the farm: a hand-engineered recovery's and a learned
-//! recovery's validation from a discovered failure, and a REPS rollout from a query's start.
+//! recovery's validation from a discovered failure (through the nominal skill after it), and a
+//! REPS rollout from a query's start.
 
 use super::state::TrainingState;
 use crate::method::allocate::RecoveryId;
@@ -13,7 +14,7 @@ use crate::robot::skills::RECOVERY_DIM;
 use crate::robot::task::Task;
 
 /// A hand-engineered recovery's validation episode: `heuristic` from discovered failure
-/// `failure` on the stream of `seed`; whether it reached where it aims.
+/// `failure` on the stream of `seed`; whether it recovered (`recovered`).
 pub fn heuristic_episode(
     task: &Task,
     state: &TrainingState,
@@ -33,18 +34,23 @@ pub fn heuristic_episode(
         &belief,
         &mut rng,
     );
-    Ok(reached(task, state, &sim, heuristic.target(f.after_skill)))
+    Ok(recovered(
+        task,
+        state,
+        &mut sim,
+        heuristic.target(f.after_skill),
+    ))
 }
 
 /// A learned recovery's validation episode: `r`'s policy from discovered failure `failure`;
-/// whether it reached its target.
+/// whether it recovered (`recovered`).
 pub fn validation_episode(
     task: &Task,
     state: &TrainingState,
     r: RecoveryId,
     failure: usize,
 ) -> Result<bool, discovery::ReplayError> {
-    let sim = replay_failure(task, state, failure)?;
+    let mut sim = replay_failure(task, state, failure)?;
     let c = &state.config;
     let Some(theta) = state.recovery(r).predict(
         &sim.world_state(),
@@ -53,7 +59,25 @@ pub fn validation_episode(
     ) else {
         return Ok(false);
     };
-    Ok(rollout(task, state, &sim, r.1, &theta).success)
+    let Ok(()) = task.run_recovery(&mut sim, &theta);
+    Ok(recovered(task, state, &mut sim, r.1))
+}
+
+/// Whether a recovery aimed at `target` that has just run in `sim` recovered: it reached its
+/// target and, short of the goal, the nominal skill from there then succeeded. A precondition
+/// reached where that skill still fails (a re-grasp that turns nothing again) is no recovery:
+/// failures after a recovery are correlated with the one it came from, which a fresh episode's
+/// success rate would not show.
+pub fn recovered(task: &Task, state: &TrainingState, sim: &mut Sim, target: usize) -> bool {
+    if !reached(task, state, sim, target) {
+        return false;
+    }
+    if target + 1 == state.targets() {
+        return true;
+    }
+    let belief = task.exact(sim);
+    let Ok(()) = task.run_nominal(sim, target, &belief);
+    reached(task, state, sim, target + 1)
 }
 
 /// Discovered failure `failure`, replayed.

@@ -203,7 +203,8 @@ fn discover(
 
 /// The hand-engineered recoveries as edges out of each failure mode, each validated as a learned
 /// recovery is, on `validation_rollouts` of the mode's failures drawn at random: a success
-/// reaches the precondition it aims for from that failure (the door open, for the goal). An edge
+/// recovers from that failure (`episodes::recovered`: the precondition it aims for reached and
+/// the nominal skill from there succeeded; the door open, for the goal). An edge
 /// aims where it does from most of its mode's failures (retry and recover-to-prev aim by the
 /// skill that failed).
 fn validate_heuristics(
