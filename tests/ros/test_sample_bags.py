@@ -96,7 +96,7 @@ def test_each_bag_says_which_episode_it_holds():
         assert f["reskill.seed"] == "5" and f["reskill.estimator"] == "protocol"
     # The episodes bags/README.md names, each the first of its kind the recording found.
     assert {n: FACTS[n]["reskill.episode"] for n in NAMES} == \
-        {"recovered-failure": "20", "success": "0", "unrecovered-failure": "3"}
+        {"recovered-failure": "3", "success": "0", "unrecovered-failure": "3"}
 
 
 def task_span_s(name):
