@@ -184,7 +184,9 @@ def test_a_dry_run_plans_the_skills_and_the_recovery_and_sends_the_arm_nothing(
         assert math.dist((end.x, end.y, end.z), handle) < 0.03, (end, handle)
         assert held(c) < 0.002 and not sent
         # The arm moved off (by the peer): no precondition holds, and the dry run names the
-        # learned recovery of the failure mode, planned from where the arm is.
+        # recovery the graph chooses for the failure mode (over the learned and the
+        # hand-engineered edges: the mode may have no trained learned one), planned from where
+        # the arm is, then the nominal skills from the precondition it aims at.
         here = poses[-1].pose
         move = c.node.create_publisher(PoseStamped, EQUILIBRIUM, RELIABLE)
         target = PoseStamped(pose=here)
@@ -202,12 +204,20 @@ def test_a_dry_run_plans_the_skills_and_the_recovery_and_sends_the_arm_nothing(
         sent.clear()
         paths.clear()
         feedback = []
-        r = c.run(ExecuteTask.Goal(strategy="learned", reset=False),
+        r = c.run(ExecuteTask.Goal(strategy="learned+heuristics", reset=False),
                   lambda m: feedback.append(m.feedback))
         assert r.status == 4, r.result.message
-        assert r.result.skills[0].startswith("recovery (") and r.result.recoveries, r.result.skills
-        assert list(r.result.skills[1:]) == NOMINAL[int(r.result.recoveries[0][1:-1].split(",")[1]):]
-        assert feedback[0].failure_mode >= 0 and "the learned recovery" in feedback[0].reason
+        recovery, *then = r.result.skills
+        if recovery.startswith("recovery ("):
+            assert r.result.recoveries == [recovery[len("recovery "):]], r.result.recoveries
+            aim = int(recovery[1:-1].split(",")[1])
+        else:
+            assert recovery in ("recover-to-start", "recover-to-prev"), r.result.skills
+            aim = 0 if recovery == "recover-to-start" else NOMINAL.index(then[0])
+        assert then == NOMINAL[aim:], r.result.skills
+        m = feedback[0].failure_mode
+        assert m >= 0 and feedback[0].reason.startswith(f"failure mode {m}: the "), feedback[0]
+        assert "recovery" in feedback[0].reason, feedback[0].reason
         c.spin(lambda: len(paths) >= len(r.result.skills), 10, "the paths")
         start, at = paths[0].poses[0].pose.position, poses[-1].pose.position
         assert math.dist((start.x, start.y, start.z), (at.x, at.y, at.z)) < 0.02

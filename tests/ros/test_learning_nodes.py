@@ -241,10 +241,12 @@ def missed_grasp(belief):
     return s
 
 
-def test_classify_failure_answers_and_refuses_nan(rcl, nodes):
+def test_classify_failure_answers_and_refuses_nan(rcl, nodes, model):
     classify = rcl.create_client(ClassifyFailure, "/reskill/classify_failure")
     b = latest_belief(rcl)
-    a = call(rcl, classify, ClassifyFailure.Request(state=missed_grasp(b)))
+    # A failure the model's training discovered: no precondition of that model holds there.
+    discovered = json.loads(model.read_text())["state"]["discovery"]["failures"][0]["state"]
+    a = call(rcl, classify, ClassifyFailure.Request(state=discovered))
     assert a.success, a.message
     assert a.is_failure and 0 <= a.mode < len(a.posterior)
     assert sum(a.posterior) == pytest.approx(1.0) and a.posterior[a.mode] == max(a.posterior)
