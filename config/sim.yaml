@@ -22,6 +22,7 @@ reskill_sim:
                                  # do; false where those run. The door's frames are on /tf either way
     state_publish_rate: 30.0     # merged joint states and frames per second of sim time (franka_bringup: 30);
                                  # 0: none (no viewer)
+    clock_rate: 100.0            # /clock messages per second of sim time (100: every physics step; 0: none)
     merged_joint_states_topic: /joint_states
     tf_topic: /tf
     tf_static_topic: /tf_static

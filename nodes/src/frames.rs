@@ -187,11 +187,11 @@ pub fn transform(
     }
 }
 
-/// What the view is published at: at most `rate` times a second of the stamps it is drawn from
-/// (sim time when the sim runs faster than real time), as franka_bringup's joint_state_publisher
-/// merges at 30 Hz.
+/// What the view and `/clock` are published at: at most `rate` times a second of the stamps they
+/// are drawn from (sim time when the sim runs faster than real time), as franka_bringup's
+/// joint_state_publisher merges at 30 Hz.
 pub struct Throttle {
-    /// None: never (a rate of 0, no viewer).
+    /// None: never (a rate of 0: no viewer, no clock).
     period_ns: Option<i64>,
     next_ns: Option<i64>,
 }

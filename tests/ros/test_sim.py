@@ -116,6 +116,9 @@ def test_joint_states_come_in_sim_time_at_the_physics_rate(rcl, sim):
     # 100 Hz physics, 10 ms apart in sim time, none lost.
     assert all(abs(s - 0.01) < 1e-6 for s in steps), steps
     assert abs(stamp_s(clock.msgs[-1].clock) - stamps[-1]) < 0.5
+    # The clock at its default rate: every step.
+    ticks = [stamp_s(m.clock) for m in clock.msgs[-50:]]
+    assert len(ticks) > 20 and all(abs(b - a - 0.01) < 1e-6 for a, b in zip(ticks, ticks[1:]))
     rcl.destroy_subscription(joints.sub)
     rcl.destroy_subscription(clock.sub)
 
@@ -503,21 +506,55 @@ print(json.dumps({"children": sorted(children), "topics": sorted(topics)}), flus
 """
 
 
+def seen_with(ros_domain, override, peer_script):
+    """What an rclpy peer running `peer_script` printed (JSON) of a sim with one parameter
+    overridden, on a domain of its own."""
+    domain = ros_domain + OTHER_DOMAIN
+    s = Sim(domain, "--params", str(ROOT / "config" / "sim.yaml"), "--ros-args", "-p", override)
+    try:
+        out, err = python(peer_script, domain).communicate(timeout=40)
+        return json.loads(out)
+    finally:
+        assert s.stop() == 0
+
+
 def test_the_bring_up_publishers_switch_off_and_leave_the_door(ros_domain):
     """With robot_state_publisher:=false (where franka_bringup's own run) the sim publishes
     neither /joint_states nor the arm's frames, and still the door's."""
-    domain = ros_domain + OTHER_DOMAIN
-    s = Sim(domain, "--params", str(ROOT / "config" / "sim.yaml"),
-            "--ros-args", "-p", "robot_state_publisher:=false")
-    try:
-        peer = python(SWITCHED_OFF, domain)
-        out, err = peer.communicate(timeout=40)
-        seen = json.loads(out)
-        assert seen["children"] == ["door", "door_handle", "door_panel"], seen
-        assert "/joint_states" not in seen["topics"] and "/tf_static" not in seen["topics"]
-        assert "/franka/joint_states" in seen["topics"], seen
-    finally:
-        assert s.stop() == 0
+    seen = seen_with(ros_domain, "robot_state_publisher:=false", SWITCHED_OFF)
+    assert seen["children"] == ["door", "door_handle", "door_panel"], seen
+    assert "/joint_states" not in seen["topics"] and "/tf_static" not in seen["topics"]
+    assert "/franka/joint_states" in seen["topics"], seen
+
+
+CLOCK_PEER = """
+import json, time, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+rclpy.init()
+n = rclpy.create_node("clock_peer")
+qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+seen = {"clock": [], "joints": []}
+s = lambda t: t.sec + 1e-9 * t.nanosec
+n.create_subscription(Clock, "/clock", lambda m: seen["clock"].append(s(m.clock)), qos)
+n.create_subscription(JointState, "/franka/joint_states",
+                      lambda m: seen["joints"].append(s(m.header.stamp)), qos)
+end = time.monotonic() + 20
+while time.monotonic() < end and len(seen["clock"]) < 12:
+    rclpy.spin_once(n, timeout_sec=0.05)
+print(json.dumps(seen), flush=True)
+"""
+
+
+def test_the_clock_goes_at_its_rate_and_the_state_at_every_step(ros_domain):
+    """clock_rate:=10 (the evaluation's): /clock 100 ms apart in sim time, the joint states still
+    at every 10 ms step."""
+    seen = seen_with(ros_domain, "clock_rate:=10.0", CLOCK_PEER)
+    ticks, joints = seen["clock"][2:], seen["joints"][-100:]
+    assert len(ticks) >= 8, seen["clock"]
+    assert all(abs(b - a - 0.1) < 1e-6 for a, b in zip(ticks, ticks[1:])), ticks
+    assert len(joints) > 50 and all(abs(b - a - 0.01) < 1e-6 for a, b in zip(joints, joints[1:]))
 
 
 def test_a_malformed_params_file_is_refused_naming_it(ros_domain, tmp_path):
@@ -581,6 +618,7 @@ def test_a_client_vanishing_mid_goal_is_survived(rcl, sim, ros_domain):
 @pytest.mark.parametrize("override, needle", [
     ("sigma:=.nan", "sigma"),
     ("real_time_factor:=-2.0", "real_time_factor"),
+    ("clock_rate:=-10.0", "clock_rate"),
     ("arm_id:=pan/da", "arm_id"),
     ("equilibrium_pose_topic:=relative/name", "absolute ROS name"),
     ("handle:=doorknob", "unknown handle `doorknob`"),

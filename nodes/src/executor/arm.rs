@@ -71,10 +71,10 @@ pub(super) struct Arm {
     timeout: Duration,
     /// The recorder of goals' bags, from the first goal with one.
     bags: Option<EpisodeBags>,
-    preflight: Preflight,
+    /// Until it passes: its subscription to the handle detector goes with it, so the
+    /// detections stop coming here.
+    preflight: Option<Preflight>,
     home_gripper: bool,
-    /// The pre-flight passed (and the gripper was homed): from the first task that ran.
-    ready: bool,
     /// The stamp of the running task's start event: the beliefs decided on name it.
     task_start: Time,
     /// A dry run's plans go here, and nothing to the arm.
@@ -243,9 +243,8 @@ impl Arm {
             max_observations: values.integer("protocol_max_observations") as u64,
             timeout: Duration::from_secs_f64(values.double("judgement_timeout")),
             bags: None,
-            preflight,
+            preflight: Some(preflight),
             home_gripper: values.boolean("home_gripper"),
-            ready: false,
             task_start: Time::ZERO,
             dry_run,
             waypoints,
@@ -327,9 +326,7 @@ impl Arm {
         let mut policy = Policy::new(job.strategy, model, self.task.skills.nominal.len())
             .map_err(Halt::Failed)?;
         let mut rng = episode_rng(goal.seed ^ EXECUTOR_STREAM, goal.episode);
-        if !self.ready {
-            self.get_ready(reports)?;
-        }
+        self.get_ready(reports)?;
         // The bag starts before the reset: the observations the estimator takes for the task's
         // first belief may come before the task's start event does.
         if !goal.bag.is_empty() {
@@ -447,9 +444,13 @@ impl Arm {
         ));
     }
 
-    /// The pre-flight and the gripper's homing, before the first task.
+    /// The pre-flight and the gripper's homing, before the first task that runs: once they pass,
+    /// nothing.
     fn get_ready(&mut self, reports: &Sender<Report>) -> Result<(), Halt> {
-        let found = self.preflight.check(&mut self.robot, self.timeout);
+        let Some(preflight) = self.preflight.as_mut() else {
+            return Ok(());
+        };
+        let found = preflight.check(&mut self.robot, self.timeout);
         if !found.is_empty() {
             return Err(Halt::Failed(format!("pre-flight: {}", found.join("; "))));
         }
@@ -468,7 +469,7 @@ impl Arm {
                 ),
             ));
         }
-        self.ready = true;
+        self.preflight = None;
         Ok(())
     }
 

@@ -137,6 +137,11 @@ pub fn declared() -> Vec<Declared> {
             default: Double(30.0),
             check: params::non_negative,
         },
+        Declared {
+            name: "clock_rate",
+            default: Double(100.0),
+            check: params::non_negative,
+        },
         params::ros_name("merged_joint_states_topic", "/joint_states"),
         params::ros_name("tf_topic", "/tf"),
         params::ros_name("tf_static_topic", "/tf_static"),
@@ -216,6 +221,9 @@ pub struct SimNode {
     door_markers: Publisher<MarkerArray>,
     /// When the next merged state and frames are due.
     view: Throttle,
+    /// When the next `/clock` is due: every node's spinner subscribes to it, so in lockstep a
+    /// clock at every step would be most of the samples sent.
+    clock_due: Throttle,
     equilibrium: Subscription<PoseStamped>,
     reset: Server<ResetEpisodeRequest, ResetEpisodeResponse>,
     stop: Server<<Trigger as RosService>::Request, TriggerResponse>,
@@ -390,6 +398,7 @@ impl SimNode {
             _tf_static: tf_static,
             door_markers,
             view: Throttle::new(values.double("state_publish_rate")),
+            clock_due: Throttle::new(values.double("clock_rate")),
             equilibrium,
             reset,
             stop,
@@ -574,9 +583,11 @@ impl SimNode {
             pose: to_pose(&self.sim.tcp_target()),
         });
         let _ = self.world_state.publish(self.truth(header));
-        let _ = self.clock.publish(Clock {
-            clock: ros::stamp(self.now_ns()),
-        });
+        if self.clock_due.due(self.now_ns()) {
+            let _ = self.clock.publish(Clock {
+                clock: ros::stamp(self.now_ns()),
+            });
+        }
     }
 
     /// What a viewer draws: the merged joint states with the arm's frames (when this node stands
