@@ -212,14 +212,19 @@ impl Throttle {
         let Some(period) = self.period_ns else {
             return false;
         };
+        // Saturating: a rate as low as a parameter may be makes a period of i64::MAX.
         match self.next_ns {
-            Some(next) if now_ns < next && now_ns > next - 2 * period => false,
-            Some(next) if now_ns >= next && now_ns < next + period => {
-                self.next_ns = Some(next + period);
+            Some(next)
+                if now_ns < next && now_ns > next.saturating_sub(period.saturating_mul(2)) =>
+            {
+                false
+            }
+            Some(next) if now_ns >= next && now_ns < next.saturating_add(period) => {
+                self.next_ns = Some(next.saturating_add(period));
                 true
             }
             _ => {
-                self.next_ns = Some(now_ns + period);
+                self.next_ns = Some(now_ns.saturating_add(period));
                 true
             }
         }
@@ -342,6 +347,12 @@ mod tests {
         // A rate of 0: no viewer, nothing due.
         let mut off = Throttle::new(0.0);
         assert!((0..1000).all(|t| !off.due(t * 10 * ms)));
+        // The lowest rate a parameter takes: the first instant, then none; above the stamps'
+        // rate (a clock of 1 kHz over 10 ms steps): every one.
+        let mut rare = Throttle::new(1e-300);
+        assert!(rare.due(1000 * ms) && (101..1000).all(|t| !rare.due(t * 10 * ms)));
+        let mut fast = Throttle::new(1000.0);
+        assert!((0..1000).all(|t| fast.due(t * 10 * ms)));
     }
 
     #[test]
