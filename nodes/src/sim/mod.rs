@@ -222,7 +222,7 @@ pub struct SimNode {
     /// When the next merged state and frames are due.
     view: Throttle,
     /// When the next `/clock` is due: every node's spinner subscribes to it, so in lockstep a
-    /// clock at every step would be most of the samples sent.
+    /// clock at every step was a third of the samples sent.
     clock_due: Throttle,
     equilibrium: Subscription<PoseStamped>,
     reset: Server<ResetEpisodeRequest, ResetEpisodeResponse>,
