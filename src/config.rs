@@ -98,7 +98,7 @@ pub fn default_dir() -> PathBuf {
 }
 
 /// Physics integration settings.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct PhysicsConfig {
     /// Physics time step (s).
@@ -110,7 +110,7 @@ pub struct PhysicsConfig {
 }
 
 /// Task-space tracking: IK on the commanded joint targets feeding torque-limited joint motors.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerConfig {
     /// Joint motor stiffness per joint (N m / rad).
@@ -127,7 +127,7 @@ pub struct ControllerConfig {
 }
 
 /// The parallel gripper.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct GripperConfig {
     /// Grasp force (N).
@@ -143,7 +143,7 @@ pub struct GripperConfig {
 }
 
 /// The door, its hinge, the handle joint and the latch.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct DoorConfig {
     pub width: f64,
@@ -176,7 +176,7 @@ pub struct DoorConfig {
 }
 
 /// Random placement of the door in front of the robot.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct PlacementConfig {
     /// Nominal position of the handle's grasp point in the robot base frame (m).
@@ -196,7 +196,7 @@ pub enum HandleKind {
 }
 
 /// A handle variant: the lever (or knob) that the robot grasps.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct HandleVariant {
     pub name: String,
@@ -218,7 +218,7 @@ pub struct HandleVariant {
 }
 
 /// Perception of the handle.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct PerceptionConfig {
     /// Standard deviation of the handle position estimate per axis (m).
@@ -226,7 +226,7 @@ pub struct PerceptionConfig {
 }
 
 /// The scene: everything the simulator needs.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct SceneConfig {
     pub physics: PhysicsConfig,

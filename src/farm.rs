@@ -24,6 +24,11 @@ use serde::{Deserialize, Serialize};
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+mod replays;
+use replays::REPLAYS;
+pub use replays::{Origin, Replays};
 
 /// What every job of a batch runs in.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -185,17 +190,29 @@ pub struct Prepared<'a> {
     task: Cow<'a, Task>,
     stage: Stage<'a>,
     start: Option<Sim>,
+    /// The task's and the model's settings that the process's replays are kept for, once a job
+    /// needs a replay.
+    origin: OnceLock<Origin>,
 }
 
 impl<'a> Prepared<'a> {
     pub fn new(task: Cow<'a, Task>, stage: Stage<'a>) -> Result<Self, FarmError> {
-        let start = match &stage {
-            Stage::Query { state, failure } => {
-                Some(episodes::replay_failure(&task, state, *failure)?)
-            }
-            _ => None,
+        let mut prepared = Prepared {
+            task,
+            stage,
+            start: None,
+            origin: OnceLock::new(),
         };
-        Ok(Prepared { task, stage, start })
+        if let Stage::Query { state, failure } = &prepared.stage {
+            prepared.start = Some(prepared.replay(state, *failure)?);
+        }
+        Ok(prepared)
+    }
+
+    /// Discovered failure `failure` of `state` (this stage's model), replayed.
+    fn replay(&self, state: &TrainingState, failure: usize) -> Result<Sim, FarmError> {
+        let origin = self.origin.get_or_init(|| Origin::of(&self.task, state));
+        Ok(REPLAYS.replay(origin, &self.task, state, failure)?)
     }
 
     /// Runs one job.
@@ -222,10 +239,15 @@ impl<'a> Prepared<'a> {
                 },
                 _,
             ) => Outcome::Reached(episodes::heuristic_episode(
-                task, state, *heuristic, *failure, *seed,
-            )?),
+                task,
+                state,
+                *heuristic,
+                *failure,
+                self.replay(state, *failure)?,
+                *seed,
+            )),
             (Stage::Model(state), Job::Validate { recovery, failure }, _) => Outcome::Reached(
-                episodes::validation_episode(task, state, *recovery, *failure)?,
+                episodes::validation_episode(task, state, *recovery, self.replay(state, *failure)?),
             ),
             (Stage::Query { state, .. }, Job::Rollout { target, theta }, Some(start)) => {
                 Outcome::Rollout(episodes::rollout(task, state, start, *target, theta))

@@ -732,3 +732,54 @@ fn a_stage_sent_as_bytes_runs_its_jobs_as_this_machine_does() {
     }
     assert!(Context::prepare(b"{").is_err());
 }
+
+/// Training keeps each discovered failure's replay for its later queries: a copy of a kept
+/// replay runs a recovery and the nominal skill after it to the state a fresh replay runs them
+/// to, bit for bit, and a record that no longer matches its replay is refused, kept or not.
+#[test]
+fn a_kept_replay_runs_as_a_fresh_one() {
+    use reskill::farm::{Origin, Replays};
+    use reskill::method::discovery::{self, ReplayError};
+    use reskill::method::recovery;
+    let cfg = TrainConfig::load(&tiny()).unwrap();
+    let task = task(&cfg);
+    let state = train::prepare(&Local, &task, &cfg).unwrap();
+    let replays = Replays::default();
+    let origin = Origin::of(&task, &state);
+    let c = &state.config;
+    let failures = state.discovery.failures.len().min(4);
+    assert!(failures > 0);
+    for failure in 0..failures {
+        let f = &state.discovery.failures[failure];
+        let fresh =
+            discovery::replay(&task, &state.chain, &c.discovery, c.sigma, c.seed, f).unwrap();
+        let first = replays.replay(&origin, &task, &state, failure).unwrap();
+        let kept = replays.replay(&origin, &task, &state, failure).unwrap();
+        let theta = recovery::initial_theta(&f.state, f.after_skill);
+        let ends = [fresh, first, kept].map(|mut sim| {
+            task.run_recovery(&mut sim, &theta).unwrap();
+            let belief = task.exact(&sim);
+            task.run_nominal(&mut sim, f.after_skill, &belief).unwrap();
+            sim.world_state()
+        });
+        assert_eq!(ends[0], ends[1], "failure {failure}: the first replay");
+        assert_eq!(ends[0], ends[2], "failure {failure}: the kept replay");
+        assert_ne!(
+            ends[0], f.state,
+            "failure {failure}: the recovery moved nothing"
+        );
+    }
+    assert_eq!(replays.kept(), failures);
+    let mut altered = state.clone();
+    altered.discovery.failures[0].state.0[0] += 1e-6;
+    for replays in [&replays, &Replays::default()] {
+        assert!(matches!(
+            replays.replay(&origin, &task, &altered, 0),
+            Err(ReplayError::Diverged { .. })
+        ));
+    }
+    assert!(matches!(
+        replays.replay(&origin, &task, &state, state.discovery.failures.len()),
+        Err(ReplayError::Unknown { .. })
+    ));
+}

@@ -82,7 +82,7 @@ impl Skill {
 }
 
 /// How long the parts of a waypoint take.
-#[derive(Clone, Copy, Debug, Deserialize)]
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Timing {
     pub move_time: f64,
@@ -105,7 +105,7 @@ struct SkillEntry {
 }
 
 /// The nominal skills and their timing.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SkillSet {
     pub timing: Timing,
     /// ReachAndGraspHandle, RotateHandle, PullHandle.

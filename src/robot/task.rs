@@ -15,7 +15,7 @@ use nalgebra::{Isometry3, Translation3, Vector3};
 use rand::Rng;
 
 /// Everything needed to set up and act in an episode.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Task {
     pub scene: SceneConfig,
     pub skills: SkillSet,

@@ -4,7 +4,6 @@
 
 use super::state::TrainingState;
 use crate::method::allocate::RecoveryId;
-use crate::method::discovery;
 use crate::method::heuristics::Heuristic;
 use crate::method::precondition;
 use crate::method::reps::Rollout;
@@ -14,53 +13,35 @@ use crate::robot::skills::RECOVERY_DIM;
 use crate::robot::task::Task;
 
 /// A hand-engineered recovery's validation episode: `heuristic` from discovered failure
-/// `failure` on the stream of `seed`; whether it recovered (`recovered`).
+/// `failure`, replayed in `sim`, on the stream of `seed`; whether it recovered (`recovered`).
 pub fn heuristic_episode(
     task: &Task,
     state: &TrainingState,
     heuristic: Heuristic,
     failure: usize,
+    mut sim: Sim,
     seed: u64,
-) -> Result<bool, discovery::ReplayError> {
-    let f = &state.discovery.failures[failure];
-    let mut sim = replay_failure(task, state, failure)?;
+) -> bool {
+    let after = state.discovery.failures[failure].after_skill;
     let belief = task.exact(&sim);
     let mut rng = episode_rng(seed, 0);
-    let Ok(()) = heuristic.run(
-        task,
-        &mut sim,
-        &state.chain,
-        f.after_skill,
-        &belief,
-        &mut rng,
-    );
-    Ok(recovered(
-        task,
-        state,
-        &mut sim,
-        heuristic.target(f.after_skill),
-    ))
+    let Ok(()) = heuristic.run(task, &mut sim, &state.chain, after, &belief, &mut rng);
+    recovered(task, state, &mut sim, heuristic.target(after))
 }
 
-/// A learned recovery's validation episode: `r`'s policy from discovered failure `failure`;
-/// whether it recovered (`recovered`).
-pub fn validation_episode(
-    task: &Task,
-    state: &TrainingState,
-    r: RecoveryId,
-    failure: usize,
-) -> Result<bool, discovery::ReplayError> {
-    let mut sim = replay_failure(task, state, failure)?;
+/// A learned recovery's validation episode: `r`'s policy from a discovered failure, replayed in
+/// `sim`; whether it recovered (`recovered`).
+pub fn validation_episode(task: &Task, state: &TrainingState, r: RecoveryId, mut sim: Sim) -> bool {
     let c = &state.config;
     let Some(theta) = state.recovery(r).predict(
         &sim.world_state(),
         &state.failure_modes.standardizer,
         &c.recovery,
     ) else {
-        return Ok(false);
+        return false;
     };
     let Ok(()) = task.run_recovery(&mut sim, &theta);
-    Ok(recovered(task, state, &mut sim, r.1))
+    recovered(task, state, &mut sim, r.1)
 }
 
 /// Whether a recovery aimed at `target` that has just run in `sim` recovered: it reached its
@@ -78,24 +59,6 @@ pub fn recovered(task: &Task, state: &TrainingState, sim: &mut Sim, target: usiz
     let belief = task.exact(sim);
     let Ok(()) = task.run_nominal(sim, target, &belief);
     reached(task, state, sim, target + 1)
-}
-
-/// Discovered failure `failure`, replayed.
-pub fn replay_failure(
-    task: &Task,
-    state: &TrainingState,
-    failure: usize,
-) -> Result<Sim, discovery::ReplayError> {
-    let c = &state.config;
-    let f = state
-        .discovery
-        .failures
-        .get(failure)
-        .ok_or(discovery::ReplayError::Unknown {
-            failure,
-            failures: state.discovery.failures.len(),
-        })?;
-    discovery::replay(task, &state.chain, &c.discovery, c.sigma, c.seed, f)
 }
 
 /// Whether `sim` is where a recovery aimed at `target` should end: in its precondition, or for
