@@ -40,9 +40,9 @@ timed() {
 
 echo "building (clean, one after the other)..." >&2
 for tag in base head; do
-    (cd "$out/$tag" && timed "$out/$tag.build.log" cargo build --release --locked --workspace) \
+    # The build the README's main job starts with; the node-set bench (an example) after it.
+    (cd "$out/$tag" && timed "$out/$tag.build.log" cargo build --release --locked) \
         > "$out/$tag.build"
-    # The node-set bench is an example: built after the timed build.
     (cd "$out/$tag" && cargo build --release --locked -p reskill_nodes --example node_set_bench \
         > "$out/$tag.examples.log" 2>&1)
 done
@@ -77,7 +77,7 @@ row = lambda what, f: print(f"| {what} | {f('base')} | {f('head')} |")
 wall_cpu = lambda t, k: [float(x) for x in (out / f"{t}.{k}").read_text().split()]
 print(f"| figure | before ({rev['base']}) | after ({rev['head']}) |")
 print("|---|---|---|")
-row("clean `cargo build --release --locked --workspace`, wall / CPU",
+row("clean `cargo build --release --locked` (the main job's), wall / CPU",
     lambda t: "{:.0f} s / {:.0f} s".format(*wall_cpu(t, "build")))
 sims = {t: [json.loads((out / f"{t}.sim.{i}.json").read_text())["steps_per_cpu_second"]
             for i in range(1, pairs + 1)] for t in tags}
