@@ -23,6 +23,9 @@ reskill_sim:
     state_publish_rate: 30.0     # merged joint states and frames per second of sim time (franka_bringup: 30);
                                  # 0: none (no viewer)
     clock_rate: 100.0            # /clock messages per second of sim time (100: every physics step; 0: none)
+    arm_state_rate: 100.0        # the arm's state streams (joint states, current and desired pose, the gripper's
+                                 # joint states) and the ground truth per second of sim time (100: every step);
+                                 # in lockstep also whenever the sim stops for its commander's next command
     merged_joint_states_topic: /joint_states
     tf_topic: /tf
     tf_static_topic: /tf_static

@@ -157,7 +157,8 @@ def test_the_preflight_names_what_does_not_fit_the_cell(ros_domain, tmp_path):
                                      "handle_pose_topic": "/franka/joint_states",
                                      "judgement_timeout": 2.0}) as c:
         m = c.run(task()).result.message
-        assert "/franka/joint_states comes at 100.0 Hz of robot time, slower than 500 Hz " \
+        # The evaluation's sim sends the arm's state at 50 Hz (arm_state_rate).
+        assert "/franka/joint_states comes at 50.0 Hz of robot time, slower than 500 Hz " \
             "(min_state_rate)" in m, m
         assert "/franka_gripper/joint_states comes at" in m and "(min_gripper_rate)" in m, m
         assert "/franka/joint_states is published as sensor_msgs/msg/JointState, not " \

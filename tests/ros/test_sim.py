@@ -557,6 +557,96 @@ def test_the_clock_goes_at_its_rate_and_the_state_at_every_step(ros_domain):
     assert len(joints) > 50 and all(abs(b - a - 0.01) < 1e-6 for a, b in zip(joints, joints[1:]))
 
 
+ARM_RATE_PEER = """
+import json, time, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import PoseStamped
+from reskill_msgs.msg import WorldState
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+rclpy.init()
+n = rclpy.create_node("arm_rate_peer")
+qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+s = lambda t: t.sec + 1e-9 * t.nanosec
+seen = {"clock": []}
+n.create_subscription(Clock, "/clock", lambda m: seen["clock"].append(s(m.clock)), qos)
+for key, ty, topic in [("joints", JointState, "/franka/joint_states"),
+                       ("fingers", JointState, "/franka_gripper/joint_states"),
+                       ("pose", PoseStamped, "/franka_robot_state_broadcaster/current_pose"),
+                       ("truth", WorldState, "/reskill/sim/world_state")]:
+    seen[key] = []
+    n.create_subscription(ty, topic, lambda m, k=key: seen[k].append(s(m.header.stamp)), qos)
+end = time.monotonic() + 20
+while time.monotonic() < end and min(len(v) for v in seen.values()) < 60:
+    rclpy.spin_once(n, timeout_sec=0.05)
+print(json.dumps(seen), flush=True)
+"""
+
+
+def test_the_arms_state_goes_at_its_rate_and_the_clock_at_its_own(ros_domain):
+    """arm_state_rate:=50 (the evaluation's): the arm's three state streams and the truth 20 ms
+    apart in sim time, at the same instants, and /clock still at every 10 ms step."""
+    seen = seen_with(ros_domain, "arm_state_rate:=50.0", ARM_RATE_PEER)
+    instants = {}
+    for key in ("joints", "fingers", "pose", "truth"):
+        xs = seen[key][-40:]
+        assert len(xs) == 40 and all(abs(b - a - 0.02) < 1e-6 for a, b in zip(xs, xs[1:])), \
+            (key, xs)
+        instants[key] = {round(x, 6) for x in xs}
+    shared = set.intersection(*instants.values())
+    assert len(shared) >= 30, instants
+    ticks = seen["clock"][-40:]
+    assert len(ticks) == 40 and all(abs(b - a - 0.01) < 1e-6 for a, b in zip(ticks, ticks[1:]))
+
+
+LOCKSTEP_SLOW_ARM = """
+import json, time, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import PoseStamped
+rclpy.init()
+n = rclpy.create_node("slow_arm_commander")
+qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+poses = []
+n.create_subscription(PoseStamped, "/franka_robot_state_broadcaster/current_pose",
+                      poses.append, qos)
+pub = n.create_publisher(PoseStamped,
+                         "/cartesian_impedance_example_controller/equilibrium_pose", qos)
+while not (poses and pub.get_subscription_count() > 0):
+    rclpy.spin_once(n, timeout_sec=0.05)
+# As the executor does: a command stamped with each state as it arrives.
+stamps, start = [], time.monotonic()
+while len(stamps) < 40 and time.monotonic() < start + 30:
+    m = poses[-1]
+    stamps.append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec)
+    pub.publish(m)
+    seen = len(poses)
+    while len(poses) == seen and time.monotonic() < start + 30:
+        rclpy.spin_once(n, timeout_sec=0.005)
+print(json.dumps({"stamps": stamps, "wall": time.monotonic() - start}), flush=True)
+"""
+
+
+def test_a_lockstep_commander_gets_the_state_it_waits_for_whatever_the_arms_rate(ros_domain):
+    """In lockstep with arm_state_rate:=10, below the commander's rate: the sim stops a lockstep
+    period past each command and sends that instant's state, so a commander that answers each
+    state is never starved (without it, each wait would last the lockstep timeout)."""
+    domain = ros_domain + OTHER_DOMAIN
+    s = Sim(domain, "--params", str(ROOT / "config" / "sim.yaml"), "--ros-args", "-p",
+            "real_time_factor:=0.0", "-p", "lockstep_period:=0.02", "-p",
+            "lockstep_timeout:=1.0", "-p", "arm_state_rate:=10.0")
+    try:
+        p = python(LOCKSTEP_SLOW_ARM, domain)
+        out, err = p.communicate(timeout=60)
+        assert p.returncode == 0, err
+        r = json.loads(out)
+        steps = [b - a for a, b in zip(r["stamps"][5:], r["stamps"][6:])]
+        assert len(steps) >= 30 and all(abs(d - 0.02) < 1e-6 for d in steps), r
+        # 40 round trips, none of them waiting out the lockstep timeout.
+        assert r["wall"] < 10, r
+    finally:
+        assert s.stop() == 0
+
+
 def test_a_malformed_params_file_is_refused_naming_it(ros_domain, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("reskill_sim:\n  ros__parameters:\n    real_time_factor: fast\n")
@@ -619,6 +709,7 @@ def test_a_client_vanishing_mid_goal_is_survived(rcl, sim, ros_domain):
     ("sigma:=.nan", "sigma"),
     ("real_time_factor:=-2.0", "real_time_factor"),
     ("clock_rate:=-10.0", "clock_rate"),
+    ("arm_state_rate:=0.0", "arm_state_rate"),
     ("arm_id:=pan/da", "arm_id"),
     ("equilibrium_pose_topic:=relative/name", "absolute ROS name"),
     ("handle:=doorknob", "unknown handle `doorknob`"),

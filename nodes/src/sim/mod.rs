@@ -142,6 +142,11 @@ pub fn declared() -> Vec<Declared> {
             default: Double(100.0),
             check: params::non_negative,
         },
+        Declared {
+            name: "arm_state_rate",
+            default: Double(100.0),
+            check: params::positive,
+        },
         params::ros_name("merged_joint_states_topic", "/joint_states"),
         params::ros_name("tf_topic", "/tf"),
         params::ros_name("tf_static_topic", "/tf_static"),
@@ -224,6 +229,10 @@ pub struct SimNode {
     /// When the next `/clock` is due: every node's spinner subscribes to it, so in lockstep a
     /// clock at every step was a third of the samples sent.
     clock_due: Throttle,
+    /// `arm_state_rate`, and when the arm's next state (with the truth of its instant) is due:
+    /// the arm's streams go to two nodes each, so in lockstep they are most of the samples sent.
+    arm_rate: f64,
+    arm_due: Throttle,
     equilibrium: Subscription<PoseStamped>,
     reset: Server<ResetEpisodeRequest, ResetEpisodeResponse>,
     stop: Server<<Trigger as RosService>::Request, TriggerResponse>,
@@ -399,6 +408,8 @@ impl SimNode {
             door_markers,
             view: Throttle::new(values.double("state_publish_rate")),
             clock_due: Throttle::new(values.double("clock_rate")),
+            arm_rate: values.double("arm_state_rate"),
+            arm_due: Throttle::new(values.double("arm_state_rate")),
             equilibrium,
             reset,
             stop,
@@ -473,6 +484,20 @@ impl SimNode {
         }
         self.log(LogLevel::Info, "stopping");
         Ok(())
+    }
+
+    /// Whether the sim stops at this instant for its lockstep commander's next command: a
+    /// command is current (stamped less than two periods ago, `may_step`'s rule) and a period
+    /// old or older.
+    fn awaits_command(&self) -> bool {
+        let period = (self.live("lockstep_period", 0.02) * 1e9) as i64;
+        let t = self.now_ns();
+        self.real_time_factor() == 0.0
+            && period > 0
+            && self
+                .pace
+                .last_command_ns
+                .is_some_and(|c| c <= t - period && c > t - 2 * period)
     }
 
     /// Whether to step now; sleeps a little when not.
@@ -569,21 +594,27 @@ impl SimNode {
         }
     }
 
+    /// Publishes what is due at this instant: the view, the arm's state streams with the truth
+    /// (at `arm_state_rate`, and whenever a lockstep sim stops for its commander's next command,
+    /// whose wait is for this instant's state), and the clock.
     fn publish_state(&mut self) {
+        let now = self.now_ns();
         let header = self.header();
         let arm = ArmState::of(&self.sim, &self.joint_names, &self.finger_names, &header);
-        if self.view.due(self.now_ns()) {
+        if self.view.due(now) {
             self.publish_view(&arm, header.stamp);
         }
-        let _ = self.joint_states.publish(arm.joints);
-        let _ = self.gripper_states.publish(arm.fingers);
-        let _ = self.current_pose.publish(arm.tcp);
-        let _ = self.desired_pose.publish(PoseStamped {
-            header: header.clone(),
-            pose: to_pose(&self.sim.tcp_target()),
-        });
-        let _ = self.world_state.publish(self.truth(header));
-        if self.clock_due.due(self.now_ns()) {
+        if self.arm_due.due(now) || self.awaits_command() {
+            let _ = self.joint_states.publish(arm.joints);
+            let _ = self.gripper_states.publish(arm.fingers);
+            let _ = self.current_pose.publish(arm.tcp);
+            let _ = self.desired_pose.publish(PoseStamped {
+                header: header.clone(),
+                pose: to_pose(&self.sim.tcp_target()),
+            });
+            let _ = self.world_state.publish(self.truth(header));
+        }
+        if self.clock_due.due(now) {
             let _ = self.clock.publish(Clock {
                 clock: ros::stamp(self.now_ns()),
             });
@@ -788,6 +819,8 @@ impl SimNode {
                     self.pace.last_command_ns =
                         Some(start_ns - (self.live("lockstep_period", 0.02) * 1e9) as i64);
                 }
+                // The arm's schedule starts with the episode, on the commander's grid.
+                self.arm_due = Throttle::new(self.arm_rate);
                 self.publish_state();
                 self.publish_door();
                 self.perceive();
