@@ -15,6 +15,7 @@ use reskill_msgs::reskill_msgs::{Belief, ExecuteTask, ExecuteTaskGoal, SymbolicS
 use reskill_nodes::launch::{self, NodeSet, Options};
 use reskill_nodes::ros;
 use reskill_nodes::ros::model_watch::subscribe;
+use reskill_nodes::ros::wake::Wake;
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -93,24 +94,29 @@ fn main() -> anyhow::Result<()> {
         )?;
         ros::spin(&mut node)?;
         let qos = ros::reliable(10_000);
-        let beliefs = subscribe::<Belief>(
+        let mut beliefs = subscribe::<Belief>(
             &mut node,
             "/reskill/belief",
             Belief::type_name(),
             qos.clone(),
         )?;
-        let symbolic = subscribe::<SymbolicState>(
+        let mut symbolic = subscribe::<SymbolicState>(
             &mut node,
             "/reskill/symbolic_state",
             SymbolicState::type_name(),
             qos.clone(),
         )?;
-        let poses = subscribe::<PoseStamped>(
+        let mut poses = subscribe::<PoseStamped>(
             &mut node,
             "/cartesian_impedance_example_controller/equilibrium_pose",
             PoseStamped::type_name(),
             qos,
         )?;
+        // Woken by what it times, so that the peer costs the set no more than it must.
+        let mut wake = Wake::new()?;
+        wake.watch(&mut beliefs)?;
+        wake.watch(&mut symbolic)?;
+        wake.watch(&mut poses)?;
         let (arrivals, done) = (arrivals.clone(), done.clone());
         std::thread::spawn(move || {
             let _node = node;
@@ -140,7 +146,7 @@ fn main() -> anyhow::Result<()> {
                     any = true;
                 }
                 if !any {
-                    std::thread::sleep(Duration::from_micros(50));
+                    wake.wait(Duration::from_millis(10));
                 }
             }
         })

@@ -12,6 +12,7 @@ use crate::ros;
 use crate::ros::model_watch::{advertise, subscribe};
 use crate::ros::params::{self, Declared, Get, Values};
 use crate::ros::shell::Shell;
+use crate::ros::wake::{IDLE, Wake};
 use reskill::method::cluster::FailureModes;
 use reskill::method::features::features;
 use reskill::method::precondition::Chain;
@@ -24,7 +25,6 @@ use reskill_msgs::{RosService, RosType};
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Publisher, Server, ServiceMapping, Subscription};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
 
 pub const NODE: &str = "reskill_failure_classifier";
 
@@ -101,6 +101,7 @@ pub struct ClassifierNode {
     symbolic: Subscription<SymbolicState>,
     modes: Publisher<FailureMode>,
     server: ClassifyServer,
+    wake: Wake,
     markers: Markers,
     /// A failure mode is drawn, to be taken away when the state is no failure.
     drawn: bool,
@@ -111,7 +112,7 @@ impl ClassifierNode {
     pub fn new(values: Values) -> anyhow::Result<Self> {
         let mut shell = Shell::new(NODE, &values)?;
         let qos = ros::reliable(100);
-        let symbolic = subscribe(
+        let mut symbolic = subscribe(
             &mut shell.node,
             &values.string("symbolic_state_topic"),
             SymbolicState::type_name(),
@@ -123,7 +124,7 @@ impl ClassifierNode {
             FailureMode::type_name(),
             qos,
         )?;
-        let server = shell
+        let mut server = shell
             .node
             .create_server(
                 ServiceMapping::Enhanced,
@@ -134,12 +135,17 @@ impl ClassifierNode {
             )
             .map_err(|e| anyhow::anyhow!("classify service: {e:?}"))?;
         let markers = Markers::new(&mut shell.node, &values)?;
+        let mut wake = Wake::new()?;
+        wake.watch(&mut symbolic)?;
+        wake.watch(&mut server)?;
+        shell.model.watch(&mut wake)?;
         ros::spin(&mut shell.node)?;
         let me = ClassifierNode {
             shell,
             symbolic,
             modes,
             server,
+            wake,
             markers,
             drawn: false,
             said_refused: false,
@@ -185,7 +191,7 @@ impl ClassifierNode {
                 }
             }
             if !any {
-                std::thread::sleep(Duration::from_millis(1));
+                self.wake.wait(IDLE);
             }
         }
         self.shell.log(LogLevel::Info, "stopping");

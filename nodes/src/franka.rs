@@ -498,7 +498,7 @@ impl FrankaRobot {
                     self.refusals()
                 )));
             }
-            // A wake-up can be missed between a drain and the wait: never sleep long on one.
+            // Woken by the next state sample; the bound keeps the timeout checked.
             let _ = self
                 .poll
                 .poll(&mut self.events, Some(Duration::from_millis(2)));

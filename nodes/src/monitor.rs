@@ -10,6 +10,7 @@ use crate::ros;
 use crate::ros::model_watch::{advertise, subscribe};
 use crate::ros::params::{self, Declared, Get, Values};
 use crate::ros::shell::Shell;
+use crate::ros::wake::{IDLE, Wake};
 use reskill::method::precondition::{Chain, HOLDS_AT};
 use reskill::robot::world::{self, WorldState};
 use reskill_msgs::RosType;
@@ -18,7 +19,6 @@ use reskill_msgs::std_msgs::Header;
 use ros2_client::ros2::LogLevel;
 use ros2_client::{Publisher, Subscription};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
 
 pub const NODE: &str = "reskill_precondition_monitor";
 
@@ -113,6 +113,7 @@ pub fn declared() -> Vec<Declared> {
 pub struct MonitorNode {
     shell: Shell,
     beliefs: Subscription<Belief>,
+    wake: Wake,
     symbolic: Publisher<SymbolicState>,
     markers: Markers,
     /// Whether the lack of a model, and a refused belief since the last good one, were logged.
@@ -124,12 +125,15 @@ impl MonitorNode {
     pub fn new(values: Values) -> anyhow::Result<Self> {
         let mut shell = Shell::new(NODE, &values)?;
         let qos = ros::reliable(100);
-        let beliefs = subscribe(
+        let mut beliefs = subscribe(
             &mut shell.node,
             &values.string("belief_topic"),
             Belief::type_name(),
             qos.clone(),
         )?;
+        let mut wake = Wake::new()?;
+        wake.watch(&mut beliefs)?;
+        shell.model.watch(&mut wake)?;
         let symbolic = advertise(
             &mut shell.node,
             &values.string("symbolic_state_topic"),
@@ -141,6 +145,7 @@ impl MonitorNode {
         let me = MonitorNode {
             shell,
             beliefs,
+            wake,
             symbolic,
             markers,
             said_no_model: false,
@@ -163,7 +168,7 @@ impl MonitorNode {
                 self.judge(b);
             }
             if !any {
-                std::thread::sleep(Duration::from_millis(1));
+                self.wake.wait(IDLE);
             }
         }
         self.shell.log(LogLevel::Info, "stopping");

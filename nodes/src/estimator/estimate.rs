@@ -618,6 +618,13 @@ impl Estimator {
         made
     }
 
+    /// When (ns, of the time inputs are taken at) the next held instant's wait is over.
+    pub fn next_release_ns(&self) -> Option<i64> {
+        self.passes
+            .front()
+            .map(|&(at, _)| at.saturating_add(self.window_ns))
+    }
+
     /// Everything held, applied: the end of a bag.
     pub fn finish(&mut self) -> Vec<Belief> {
         let mut made = Vec::new();
@@ -1032,6 +1039,27 @@ mod tests {
                 assert_eq!((b.state[0], b.state[world::TCP]), (x, x), "{mode} {k}");
             }
         }
+    }
+
+    #[test]
+    fn the_next_release_is_when_the_held_instants_window_ends() {
+        let mut e = estimator("kalman");
+        assert_eq!(e.next_release_ns(), None);
+        // Instant 0's inputs as they were published, then instant 1's joint state (10 ms on),
+        // which starts instant 0's reorder window.
+        let published = instants(2);
+        let next = published
+            .iter()
+            .position(|(t, i)| *t >= 10_000_000 && matches!(i, Input::Joints(_)))
+            .unwrap();
+        for (arrived, input) in &published[..=next] {
+            assert!(e.take(input, *arrived).unwrap().is_empty());
+        }
+        let ends = 10_000_000 + e.window_ns;
+        assert_eq!(e.next_release_ns(), Some(ends));
+        assert!(e.tick(ends - 1).is_empty());
+        assert_eq!(e.tick(ends).len(), 1, "instant 0's belief");
+        assert_eq!(e.next_release_ns(), None);
     }
 
     #[test]

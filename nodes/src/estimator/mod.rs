@@ -39,6 +39,7 @@ use crate::markers;
 use crate::ros;
 use crate::ros::model_watch::{advertise, read_at_start, subscribe};
 use crate::ros::params::{Get, Values};
+use crate::ros::wake::{IDLE, Wake};
 use reskill_msgs::RosType;
 use reskill_msgs::builtin_interfaces::Time;
 use reskill_msgs::geometry_msgs::{PoseStamped, PoseWithCovarianceStamped};
@@ -66,6 +67,7 @@ pub struct EstimatorNode {
     tf: Publisher<TFMessage>,
     markers: Publisher<MarkerArray>,
     view: Throttle,
+    wake: Wake,
     /// The inputs refused so far, each logged the first time: a stream of bad input does not
     /// flood rosout.
     refused: std::collections::BTreeSet<&'static str>,
@@ -77,37 +79,37 @@ impl EstimatorNode {
         let mut node = ros::node(&context, NODE, &values, read_at_start)?;
         let qos = ros::reliable(100);
         let s = |n: &str| values.string(n);
-        let joint_states = subscribe(
+        let mut joint_states = subscribe(
             &mut node,
             &s("joint_states_topic"),
             JointState::type_name(),
             qos.clone(),
         )?;
-        let current_pose = subscribe(
+        let mut current_pose = subscribe(
             &mut node,
             &s("current_pose_topic"),
             PoseStamped::type_name(),
             qos.clone(),
         )?;
-        let gripper = subscribe(
+        let mut gripper = subscribe(
             &mut node,
             &s("gripper_joint_states_topic"),
             JointState::type_name(),
             qos.clone(),
         )?;
-        let handle_pose = subscribe(
+        let mut handle_pose = subscribe(
             &mut node,
             &s("handle_pose_topic"),
             PoseWithCovarianceStamped::type_name(),
             qos.clone(),
         )?;
-        let skill_events = subscribe(
+        let mut skill_events = subscribe(
             &mut node,
             &s("skill_events_topic"),
             SkillEvent::type_name(),
             qos.clone(),
         )?;
-        let door_state = match s("door_state_topic") {
+        let mut door_state = match s("door_state_topic") {
             t if t.is_empty() => None,
             t => Some(subscribe(
                 &mut node,
@@ -130,6 +132,15 @@ impl EstimatorNode {
             ros::reliable(10),
         )?;
         ros::spin(&mut node)?;
+        let mut wake = Wake::new()?;
+        wake.watch(&mut joint_states)?;
+        wake.watch(&mut current_pose)?;
+        wake.watch(&mut gripper)?;
+        wake.watch(&mut handle_pose)?;
+        wake.watch(&mut skill_events)?;
+        if let Some(door_state) = &mut door_state {
+            wake.watch(door_state)?;
+        }
         let me = EstimatorNode {
             node,
             estimator: Estimator::new(&values)?,
@@ -143,6 +154,7 @@ impl EstimatorNode {
             tf,
             markers,
             view: Throttle::new(values.double("view_rate")),
+            wake,
             refused: Default::default(),
         };
         me.log(
@@ -173,7 +185,11 @@ impl EstimatorNode {
     pub fn run(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
         while !stop.load(Ordering::Relaxed) {
             if !self.serve() {
-                std::thread::sleep(Duration::from_millis(1));
+                // Until an input comes or a held instant's wait is over.
+                let release = self.estimator.next_release_ns().map_or(IDLE, |at| {
+                    Duration::from_nanos((at - ros::now_ns()).max(0) as u64)
+                });
+                self.wake.wait(release.min(IDLE));
             }
         }
         self.log(LogLevel::Info, "stopping");

@@ -3,6 +3,7 @@
 //! ros2-client's action server.
 
 use crate::ros;
+use crate::ros::wake::Wake;
 use reskill_msgs::RosAction;
 use reskill_msgs::builtin_interfaces::Time;
 use ros2_client::action::{
@@ -64,6 +65,13 @@ impl<A: RosAction> Goals<A> {
             waiting: vec![],
             ended: vec![],
         })
+    }
+
+    /// Wakes `wake` when a goal, a cancel request or a result request comes.
+    pub fn watch(&mut self, wake: &mut Wake) -> std::io::Result<()> {
+        wake.watch(self.server.goal_server())?;
+        wake.watch(self.server.cancel_server())?;
+        wake.watch(self.server.result_server())
     }
 
     /// The next goal that arrived: accepted, or rejected when `busy` (one goal at a time).

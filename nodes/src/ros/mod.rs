@@ -9,6 +9,7 @@ pub mod pose;
 pub mod process;
 pub mod shell;
 pub mod stamps;
+pub mod wake;
 
 use crate::ros::params::Values;
 use reskill_msgs::builtin_interfaces::Time;

@@ -8,6 +8,7 @@
 //! node without the model it was working with.
 
 use crate::ros;
+use crate::ros::wake::Wake;
 use reskill::method::model::Model;
 use reskill_msgs::RosType;
 use reskill_msgs::builtin_interfaces::Time;
@@ -79,6 +80,11 @@ impl ModelWatch {
             announcements,
             last: None,
         })
+    }
+
+    /// Wakes `wake` when an announcement comes.
+    pub fn watch(&mut self, wake: &mut Wake) -> std::io::Result<()> {
+        wake.watch(&mut self.announcements)
     }
 
     pub fn current(&self) -> Option<&Loaded> {

@@ -15,6 +15,7 @@ use crate::ros::action::Goals;
 use crate::ros::model_watch::advertise;
 use crate::ros::params::{self, Declared, Get, Values};
 use crate::ros::pose::{to_pose, unit};
+use crate::ros::wake::{IDLE, Wake};
 use anyhow::Context as _;
 use gripper::{Active, Command, Kind, Outcome, Progress};
 use nalgebra::{Isometry3, Quaternion, Translation3, Vector3};
@@ -38,7 +39,6 @@ use reskill_msgs::tf2_msgs::TFMessage;
 use reskill_msgs::visualization_msgs::MarkerArray;
 use reskill_msgs::{RosService, RosType};
 use ros2_client::action::{GoalId, GoalInfo, GoalStatusEnum};
-use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::ros2::LogLevel;
 use ros2_client::{
     Node, ParameterValue, Publisher, RmwRequestId, Server, ServiceMapping, Subscription,
@@ -191,9 +191,6 @@ struct Episode {
 /// or none heard for `lockstep_timeout` of wall time, it runs in real time, as the arm would.
 struct Pace {
     next_wall: Instant,
-    /// Wakes a lockstep wait when an equilibrium pose arrives.
-    commands: Poll,
-    events: Events,
     /// Stamp of the last equilibrium pose (ns).
     last_command_ns: Option<i64>,
     waiting_since: Option<Instant>,
@@ -240,6 +237,9 @@ pub struct SimNode {
     moves: Goals<Move>,
     homing: Goals<Homing>,
     active: Option<(Kind, Active)>,
+    /// Wakes the loop when a command, a request or a goal arrives; when it last served them.
+    wake: Wake,
+    served: Instant,
     pace: Pace,
     next_perception_ns: i64,
 }
@@ -352,11 +352,9 @@ impl SimNode {
         let mut equilibrium = node
             .create_subscription(&eq, Some(ros::reliable(100)))
             .map_err(|e| anyhow::anyhow!("equilibrium pose: {e:?}"))?;
-        let commands = Poll::new()?;
-        commands
-            .registry()
-            .register(&mut equilibrium, Token(0), Interest::READABLE)?;
-        let reset = node
+        let mut wake = Wake::new()?;
+        wake.watch(&mut equilibrium)?;
+        let mut reset = node
             .create_server(
                 ServiceMapping::Enhanced,
                 &ros::name(&values.string("reset_service"))?,
@@ -365,7 +363,7 @@ impl SimNode {
                 ros::reliable(10),
             )
             .map_err(|e| anyhow::anyhow!("reset service: {e:?}"))?;
-        let stop = node
+        let mut stop = node
             .create_server(
                 ServiceMapping::Enhanced,
                 &ros::name(&format!("{ns}/stop"))?,
@@ -374,9 +372,14 @@ impl SimNode {
                 ros::reliable(10),
             )
             .map_err(|e| anyhow::anyhow!("stop service: {e:?}"))?;
-        let grasp = Goals::new(&mut node, &format!("{ns}/grasp"))?;
-        let moves = Goals::new(&mut node, &format!("{ns}/move"))?;
-        let homing = Goals::new(&mut node, &format!("{ns}/homing"))?;
+        let mut grasp = Goals::new(&mut node, &format!("{ns}/grasp"))?;
+        let mut moves = Goals::new(&mut node, &format!("{ns}/move"))?;
+        let mut homing = Goals::new(&mut node, &format!("{ns}/homing"))?;
+        wake.watch(&mut reset)?;
+        wake.watch(&mut stop)?;
+        grasp.watch(&mut wake)?;
+        moves.watch(&mut wake)?;
+        homing.watch(&mut wake)?;
         ros::spin(&mut node)?;
         robot_description
             .publish(StringMsg { data: urdf })
@@ -417,10 +420,10 @@ impl SimNode {
             moves,
             homing,
             active: None,
+            wake,
+            served: Instant::now(),
             pace: Pace {
                 next_wall: Instant::now(),
-                commands,
-                events: Events::with_capacity(8),
                 last_command_ns: None,
                 waiting_since: None,
             },
@@ -477,7 +480,12 @@ impl SimNode {
     /// Runs until `stop` is set (SIGINT or SIGTERM).
     pub fn run(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
         while !stop.load(Ordering::Relaxed) {
-            self.serve();
+            // Every IDLE too: a reader whose take ended on a sample that did not decode may
+            // hold another behind it, which no new notification announces.
+            if self.wake.arrived() || self.served.elapsed() > IDLE {
+                self.served = Instant::now();
+                self.serve();
+            }
             if self.may_step() {
                 self.step();
             }
@@ -500,7 +508,7 @@ impl SimNode {
                 .is_some_and(|c| c <= t - period && c > t - 2 * period)
     }
 
-    /// Whether to step now; sleeps a little when not.
+    /// Whether to step now; when not, sleeps until something arrives or it is time to.
     fn may_step(&mut self) -> bool {
         let mut rtf = self.real_time_factor();
         let now = Instant::now();
@@ -518,13 +526,10 @@ impl SimNode {
             }
             if current {
                 let since = *self.pace.waiting_since.get_or_insert(now);
-                if now - since <= Duration::from_secs_f64(self.live("lockstep_timeout", 1.0)) {
-                    // Woken by the next command; the short timeout keeps the services and the
-                    // gripper's goals, which arrive on other readers, served meanwhile.
-                    let _ = self
-                        .pace
-                        .commands
-                        .poll(&mut self.pace.events, Some(Duration::from_micros(200)));
+                let timeout = Duration::from_secs_f64(self.live("lockstep_timeout", 1.0));
+                if now - since <= timeout {
+                    // Woken by the next command, a request or a goal.
+                    self.wake.wait((since + timeout - now).min(IDLE));
                     return false;
                 }
                 // The commander went quiet: run on rather than hang.
@@ -536,7 +541,7 @@ impl SimNode {
         }
         let period = Duration::from_secs_f64(self.scene.physics.dt / rtf);
         if now < self.pace.next_wall {
-            std::thread::sleep((self.pace.next_wall - now).min(Duration::from_millis(1)));
+            self.wake.wait(self.pace.next_wall - now);
             return false;
         }
         // Far behind (a stall, lockstep, or the factor changed): resume from now, not in a burst.
@@ -599,12 +604,26 @@ impl SimNode {
     /// whose wait is for this instant's state), and the clock.
     fn publish_state(&mut self) {
         let now = self.now_ns();
+        let view = self.view.due(now);
+        let arm_due = self.arm_due.due(now) || self.awaits_command();
+        if view || arm_due {
+            self.publish_arm(view, arm_due);
+        }
+        if self.clock_due.due(now) {
+            let _ = self.clock.publish(Clock {
+                clock: ros::stamp(now),
+            });
+        }
+    }
+
+    /// The arm's state streams (`streams`) and what a viewer draws of it (`view`), at this step.
+    fn publish_arm(&self, view: bool, streams: bool) {
         let header = self.header();
         let arm = ArmState::of(&self.sim, &self.joint_names, &self.finger_names, &header);
-        if self.view.due(now) {
+        if view {
             self.publish_view(&arm, header.stamp);
         }
-        if self.arm_due.due(now) || self.awaits_command() {
+        if streams {
             let _ = self.joint_states.publish(arm.joints);
             let _ = self.gripper_states.publish(arm.fingers);
             let _ = self.current_pose.publish(arm.tcp);
@@ -613,11 +632,6 @@ impl SimNode {
                 pose: to_pose(&self.sim.tcp_target()),
             });
             let _ = self.world_state.publish(self.truth(header));
-        }
-        if self.clock_due.due(now) {
-            let _ = self.clock.publish(Clock {
-                clock: ros::stamp(self.now_ns()),
-            });
         }
     }
 
