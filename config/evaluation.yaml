@@ -3,13 +3,14 @@
 # as fast as the nodes keep up, perception at 100 Hz, and the evaluation protocol's estimator
 # (a fresh estimate after every robot action with half the sigma), in the estimator and in the
 # executor, which waits for the 4^actions observations that estimate averages. /clock goes at
-# 10 Hz of sim time: no node decides by it, and each of the set's nodes receives it. The arm's
-# state streams go once per control period (50 Hz), the rate the executor commands at.
+# 1 Hz of sim time (about 25 Hz of wall time in lockstep): no node decides by it, and each of the
+# set's nodes receives it. The arm's state streams go once per control period (50 Hz), the rate
+# the executor commands at.
 reskill_sim:
   ros__parameters:
     real_time_factor: 0.0
     perception_rate: 100.0
-    clock_rate: 10.0
+    clock_rate: 1.0
     arm_state_rate: 50.0
 
 reskill_state_estimator:

@@ -548,8 +548,8 @@ print(json.dumps(seen), flush=True)
 
 
 def test_the_clock_goes_at_its_rate_and_the_state_at_every_step(ros_domain):
-    """clock_rate:=10 (the evaluation's): /clock 100 ms apart in sim time, the joint states still
-    at every 10 ms step."""
+    """clock_rate:=10: /clock 100 ms apart in sim time, the joint states still at every 10 ms
+    step."""
     seen = seen_with(ros_domain, "clock_rate:=10.0", CLOCK_PEER)
     ticks, joints = seen["clock"][2:], seen["joints"][-100:]
     assert len(ticks) >= 8, seen["clock"]
