@@ -196,6 +196,28 @@ struct Pace {
     waiting_since: Option<Instant>,
 }
 
+/// Where a lockstep sim stands with its commander.
+#[derive(PartialEq)]
+enum Commander {
+    /// The last command is less than a period old: step.
+    Ahead,
+    /// It is current (less than two periods old) and a period old or older: wait for the next.
+    Awaited,
+    /// None yet, or too old: no commander.
+    Absent,
+}
+
+impl Pace {
+    /// The commander's standing at sim time `t_ns`, with lockstep period `period_ns`.
+    fn commander(&self, t_ns: i64, period_ns: i64) -> Commander {
+        match self.last_command_ns {
+            Some(c) if c > t_ns - period_ns => Commander::Ahead,
+            Some(c) if period_ns > 0 && c > t_ns - 2 * period_ns => Commander::Awaited,
+            _ => Commander::Absent,
+        }
+    }
+}
+
 pub struct SimNode {
     node: Node,
     scene: SceneConfig,
@@ -494,18 +516,11 @@ impl SimNode {
         Ok(())
     }
 
-    /// Whether the sim stops at this instant for its lockstep commander's next command: a
-    /// command is current (stamped less than two periods ago, `may_step`'s rule) and a period
-    /// old or older.
+    /// Whether the sim stops at this instant for its lockstep commander's next command.
     fn awaits_command(&self) -> bool {
         let period = (self.live("lockstep_period", 0.02) * 1e9) as i64;
-        let t = self.now_ns();
         self.real_time_factor() == 0.0
-            && period > 0
-            && self
-                .pace
-                .last_command_ns
-                .is_some_and(|c| c <= t - period && c > t - 2 * period)
+            && self.pace.commander(self.now_ns(), period) == Commander::Awaited
     }
 
     /// Whether to step now; when not, sleeps until something arrives or it is time to.
@@ -514,17 +529,12 @@ impl SimNode {
         let now = Instant::now();
         if rtf == 0.0 {
             let period = (self.live("lockstep_period", 0.02) * 1e9) as i64;
-            let t = self.now_ns();
-            let current = period > 0
-                && self
-                    .pace
-                    .last_command_ns
-                    .is_some_and(|c| c > t - 2 * period);
-            if self.pace.last_command_ns.is_some_and(|c| c > t - period) {
+            let commander = self.pace.commander(self.now_ns(), period);
+            if commander == Commander::Ahead {
                 self.pace.waiting_since = None;
                 return true;
             }
-            if current {
+            if commander == Commander::Awaited {
                 let since = *self.pace.waiting_since.get_or_insert(now);
                 let timeout = Duration::from_secs_f64(self.live("lockstep_timeout", 1.0));
                 if now - since <= timeout {
