@@ -506,22 +506,28 @@ print(json.dumps({"children": sorted(children), "topics": sorted(topics)}), flus
 """
 
 
-def seen_with(ros_domain, override, peer_script):
-    """What an rclpy peer running `peer_script` printed (JSON) of a sim with one parameter
-    overridden, on a domain of its own."""
+def seen_with(ros_domain, peer_script, *overrides, timeout=40):
+    """What an rclpy peer running `peer_script` printed (JSON) of a sim with `overrides` of its
+    parameters, on a domain of its own."""
     domain = ros_domain + OTHER_DOMAIN
-    s = Sim(domain, "--params", str(ROOT / "config" / "sim.yaml"), "--ros-args", "-p", override)
+    args = [a for o in overrides for a in ("-p", o)]
+    s = Sim(domain, "--params", str(ROOT / "config" / "sim.yaml"), "--ros-args", *args)
     try:
-        out, err = python(peer_script, domain).communicate(timeout=40)
+        p = python(peer_script, domain)
+        out, err = p.communicate(timeout=timeout)
+        assert p.returncode == 0, err
         return json.loads(out)
     finally:
         assert s.stop() == 0
 
 
+LOCKSTEP = ("real_time_factor:=0.0", "lockstep_period:=0.02")
+
+
 def test_the_bring_up_publishers_switch_off_and_leave_the_door(ros_domain):
     """With robot_state_publisher:=false (where franka_bringup's own run) the sim publishes
     neither /joint_states nor the arm's frames, and still the door's."""
-    seen = seen_with(ros_domain, "robot_state_publisher:=false", SWITCHED_OFF)
+    seen = seen_with(ros_domain, SWITCHED_OFF, "robot_state_publisher:=false")
     assert seen["children"] == ["door", "door_handle", "door_panel"], seen
     assert "/joint_states" not in seen["topics"] and "/tf_static" not in seen["topics"]
     assert "/franka/joint_states" in seen["topics"], seen
@@ -550,7 +556,7 @@ print(json.dumps(seen), flush=True)
 def test_the_clock_goes_at_its_rate_and_the_state_at_every_step(ros_domain):
     """clock_rate:=10: /clock 100 ms apart in sim time, the joint states still at every 10 ms
     step."""
-    seen = seen_with(ros_domain, "clock_rate:=10.0", CLOCK_PEER)
+    seen = seen_with(ros_domain, CLOCK_PEER, "clock_rate:=10.0")
     ticks, joints = seen["clock"][2:], seen["joints"][-100:]
     assert len(ticks) >= 8, seen["clock"]
     assert all(abs(b - a - 0.1) < 1e-6 for a, b in zip(ticks, ticks[1:])), ticks
@@ -586,7 +592,7 @@ print(json.dumps(seen), flush=True)
 def test_the_arms_state_goes_at_its_rate_and_the_clock_at_its_own(ros_domain):
     """arm_state_rate:=50 (the evaluation's): the arm's three state streams and the truth 20 ms
     apart in sim time, at the same instants, and /clock still at every 10 ms step."""
-    seen = seen_with(ros_domain, "arm_state_rate:=50.0", ARM_RATE_PEER)
+    seen = seen_with(ros_domain, ARM_RATE_PEER, "arm_state_rate:=50.0")
     instants = {}
     for key in ("joints", "fingers", "pose", "truth"):
         xs = seen[key][-40:]
@@ -630,21 +636,77 @@ def test_a_lockstep_commander_gets_the_state_it_waits_for_whatever_the_arms_rate
     """In lockstep with arm_state_rate:=10, below the commander's rate: the sim stops a lockstep
     period past each command and sends that instant's state, so a commander that answers each
     state is never starved (without it, each wait would last the lockstep timeout)."""
-    domain = ros_domain + OTHER_DOMAIN
-    s = Sim(domain, "--params", str(ROOT / "config" / "sim.yaml"), "--ros-args", "-p",
-            "real_time_factor:=0.0", "-p", "lockstep_period:=0.02", "-p",
-            "lockstep_timeout:=1.0", "-p", "arm_state_rate:=10.0")
-    try:
-        p = python(LOCKSTEP_SLOW_ARM, domain)
-        out, err = p.communicate(timeout=60)
-        assert p.returncode == 0, err
-        r = json.loads(out)
-        steps = [b - a for a, b in zip(r["stamps"][5:], r["stamps"][6:])]
-        assert len(steps) >= 30 and all(abs(d - 0.02) < 1e-6 for d in steps), r
-        # 40 round trips, none of them waiting out the lockstep timeout.
-        assert r["wall"] < 10, r
-    finally:
-        assert s.stop() == 0
+    r = seen_with(ros_domain, LOCKSTEP_SLOW_ARM, *LOCKSTEP, "lockstep_timeout:=1.0",
+                  "arm_state_rate:=10.0", timeout=60)
+    steps = [b - a for a, b in zip(r["stamps"][5:], r["stamps"][6:])]
+    assert len(steps) >= 30 and all(abs(d - 0.02) < 1e-6 for d in steps), r
+    # 40 round trips, none of them waiting out the lockstep timeout.
+    assert r["wall"] < 10, r
+
+
+LOCKSTEP_PLAN = """
+import json, time, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import PoseStamped
+rclpy.init()
+n = rclpy.create_node("lockstep_planner")
+qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+poses, desired = [], []
+n.create_subscription(PoseStamped, "/franka_robot_state_broadcaster/current_pose",
+                      poses.append, qos)
+n.create_subscription(PoseStamped, "/franka_robot_state_broadcaster/last_desired_pose",
+                      desired.append, qos)
+pub = n.create_publisher(PoseStamped,
+                         "/cartesian_impedance_example_controller/equilibrium_pose", qos)
+ns = lambda t: t.sec * 10**9 + t.nanosec
+
+def spin(seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        rclpy.spin_once(n, timeout_sec=0.005)
+
+while not (poses and pub.get_subscription_count() > 0):
+    rclpy.spin_once(n, timeout_sec=0.05)
+# A command at the sim's latest state: it stops a period on, for the next (again until it has,
+# should the state have been a period old).
+for _ in range(20):
+    pub.publish(poses[-1])
+    spin(0.3)
+    start = poses[-1]
+    spin(0.2)
+    if poses[-1].header.stamp == start.header.stamp:
+        break
+t0, x0 = ns(start.header.stamp), start.pose.position.x
+# Ten control periods at once, each 4 mm along x, stamped 20 ms apart from t0.
+for k in range(10):
+    m = PoseStamped()
+    m.header.frame_id = "panda_link0"
+    t = t0 + 20_000_000 * k
+    m.header.stamp.sec, m.header.stamp.nanosec = t // 10**9, t % 10**9
+    m.pose.position.y, m.pose.position.z = start.pose.position.y, start.pose.position.z
+    m.pose.position.x = x0 + 0.004 * k
+    m.pose.orientation = start.pose.orientation
+    pub.publish(m)
+spin(1.0)
+print(json.dumps({"t0": t0, "x0": x0,
+                  "desired": [(ns(m.header.stamp), m.pose.position.x) for m in desired],
+                  "last": ns(poses[-1].header.stamp)}), flush=True)
+"""
+
+
+def test_a_lockstep_pose_stamped_ahead_applies_at_its_stamp(ros_domain):
+    """A commander that sends ten control periods at once, stamped ahead: the sim steps through
+    them without waiting, applies each at the step of its stamp, and stops a period past the
+    last."""
+    r = seen_with(ros_domain, LOCKSTEP_PLAN, *LOCKSTEP, "lockstep_timeout:=5.0", timeout=60)
+    t0, period = r["t0"], 20_000_000
+    assert r["last"] == t0 + 10 * period, r
+    during = [(t, x) for t, x in r["desired"] if t0 < t <= t0 + 10 * period]
+    assert len(during) == 20, r
+    for t, x in during:
+        # The target in effect over the step that ended at t: the last stamped before t.
+        k = -(-(t - t0) // period) - 1
+        assert abs(x - (r["x0"] + 0.004 * k)) < 1e-9, (t - t0, x, k)
 
 
 def test_a_malformed_params_file_is_refused_naming_it(ros_domain, tmp_path):
@@ -773,19 +835,8 @@ print(json.dumps({"last_stamp": last, "after_pause": paused,
 
 
 def test_lockstep_holds_at_the_commanders_stamp_and_falls_back_to_real_time(ros_domain):
-    import json
-    domain = ros_domain + OTHER_DOMAIN
-    s = Sim(domain, "--params", str(ROOT / "config" / "sim.yaml"), "--ros-args", "-p",
-            "real_time_factor:=0.0", "-p", "lockstep_timeout:=1.0", "-p",
-            "lockstep_period:=0.02")
-    try:
-        p = python(LOCKSTEP_COMMANDER, domain)
-        out, err = p.communicate(timeout=60)
-        assert p.returncode == 0, err
-        r = json.loads(out)
-        # Half a second of wall time without a command: the sim stays within a period of it.
-        assert 0 <= r["after_pause"] - r["last_stamp"] <= 0.02 + 0.01 + 1e-9, r
-        # A second without one: it runs as the arm would, at real time.
-        assert 0.8 < r["real_rate"] < 1.2, r
-    finally:
-        assert s.stop() == 0
+    r = seen_with(ros_domain, LOCKSTEP_COMMANDER, *LOCKSTEP, "lockstep_timeout:=1.0", timeout=60)
+    # Half a second of wall time without a command: the sim stays within a period of it.
+    assert 0 <= r["after_pause"] - r["last_stamp"] <= 0.02 + 0.01 + 1e-9, r
+    # A second without one: it runs as the arm would, at real time.
+    assert 0.8 < r["real_rate"] < 1.2, r

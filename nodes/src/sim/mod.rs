@@ -4,6 +4,7 @@
 //! commander keeps up (see [`Pace`]).
 
 pub mod gripper;
+mod schedule;
 mod state;
 
 pub use state::{ArmState, truth};
@@ -43,6 +44,7 @@ use ros2_client::ros2::LogLevel;
 use ros2_client::{
     Node, ParameterValue, Publisher, RmwRequestId, Server, ServiceMapping, Subscription,
 };
+use schedule::Schedule;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -54,6 +56,9 @@ const MAX_POSE_JUMP: f64 = 0.25;
 /// The Panda's reach from its shoulder (joint 2, 0.333 m above the base), with a margin (m).
 const REACH: f64 = 0.9;
 const SHOULDER_Z: f64 = 0.333;
+/// How far ahead of sim time (ns) a lockstep commander may stamp a pose for it to be kept until
+/// its stamp; one stamped farther ahead (another clock's) applies on arrival, as on the arm.
+const MAX_LEAD_NS: i64 = 1_000_000_000;
 
 /// The node's parameters, with franka_ros2's names as the defaults.
 pub fn declared() -> Vec<Declared> {
@@ -187,8 +192,10 @@ struct Episode {
 /// never steps past a command's stamp by `lockstep_period` or more until the next command
 /// arrives, so a commander streaming targets at that period (as `FrankaRobot` does) sees every
 /// state and has each target applied at the step it was meant for, like the in-process
-/// simulator. With no commander current (none yet, or its last stamp older than two periods),
-/// or none heard for `lockstep_timeout` of wall time, it runs in real time, as the arm would.
+/// simulator. A pose stamped ahead of sim time waits for its stamp ([`Schedule`]), and the sim
+/// steps on to it: a commander that knows its targets ahead sends several periods at once.
+/// With no commander current (none yet, or its last stamp older than two periods), or none
+/// heard for `lockstep_timeout` of wall time, it runs in real time, as the arm would.
 struct Pace {
     next_wall: Instant,
     /// Stamp of the last equilibrium pose (ns).
@@ -263,6 +270,8 @@ pub struct SimNode {
     wake: Wake,
     served: Instant,
     pace: Pace,
+    /// The lockstep commander's poses stamped ahead, each applied at the step of its stamp.
+    scheduled: Schedule<PoseStamped>,
     next_perception_ns: i64,
 }
 
@@ -449,6 +458,7 @@ impl SimNode {
                 last_command_ns: None,
                 waiting_since: None,
             },
+            scheduled: Schedule::default(),
             next_perception_ns: 0,
         };
         me.publish_state();
@@ -564,6 +574,9 @@ impl SimNode {
     }
 
     fn step(&mut self) {
+        if let Some(cmd) = self.scheduled.due(self.now_ns()) {
+            self.apply(&cmd);
+        }
         self.sim.step();
         self.steps += 1;
         let width = self.sim.gripper_width();
@@ -738,23 +751,38 @@ impl SimNode {
         self.serve_goals();
     }
 
+    /// An equilibrium pose: applied now, or in lockstep, when stamped ahead of sim time, kept
+    /// for its stamp. Either way the stamp paces a lockstep sim.
     fn command(&mut self, cmd: PoseStamped) {
-        match self.refusal(&cmd) {
-            Some(why) => self.log(LogLevel::Warn, &format!("equilibrium pose refused: {why}")),
-            None => {
-                let o = &cmd.pose.orientation;
-                let p = &cmd.pose.position;
-                let q = Quaternion::new(o.w, o.x, o.y, o.z);
-                self.sim.set_tcp_target(Isometry3::from_parts(
-                    Translation3::new(p.x, p.y, p.z),
-                    unit(q),
-                ));
-                let stamp = cmd.header.stamp.to_nanos();
-                if stamp > 0 {
-                    self.pace.last_command_ns = Some(stamp);
-                }
+        let stamp = cmd.header.stamp.to_nanos();
+        let ahead = stamp - self.now_ns();
+        if self.real_time_factor() == 0.0 && ahead > 0 && ahead <= MAX_LEAD_NS {
+            self.scheduled.keep(stamp, cmd);
+        } else {
+            self.scheduled.supersede(stamp);
+            if !self.apply(&cmd) {
+                return;
             }
         }
+        if stamp > 0 {
+            self.pace.last_command_ns = Some(stamp);
+        }
+    }
+
+    /// Sets the arm's target to `cmd` unless it is refused; whether it was set.
+    fn apply(&mut self, cmd: &PoseStamped) -> bool {
+        if let Some(why) = self.refusal(cmd) {
+            self.log(LogLevel::Warn, &format!("equilibrium pose refused: {why}"));
+            return false;
+        }
+        let o = &cmd.pose.orientation;
+        let p = &cmd.pose.position;
+        let q = Quaternion::new(o.w, o.x, o.y, o.z);
+        self.sim.set_tcp_target(Isometry3::from_parts(
+            Translation3::new(p.x, p.y, p.z),
+            unit(q),
+        ));
+        true
     }
 
     /// Why an equilibrium pose is unsafe or malformed, if it is.
@@ -838,6 +866,7 @@ impl SimNode {
                 self.sim = sim;
                 self.episode = episode;
                 self.steps = 0;
+                self.scheduled.clear();
                 // A lockstep commander's next episode starts where this reset left it.
                 if self.pace.last_command_ns.is_some() {
                     self.pace.last_command_ns =
