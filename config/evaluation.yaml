@@ -3,9 +3,10 @@
 # as fast as the nodes keep up, perception at 100 Hz, and the evaluation protocol's estimator
 # (a fresh estimate after every robot action with half the sigma), in the estimator and in the
 # executor, which waits for the 4^actions observations that estimate averages. /clock goes at
-# 1 Hz of sim time (about 25 Hz of wall time in lockstep): no node decides by it, and each of the
+# 1 Hz of sim time (about 50 Hz of wall time in lockstep): no node decides by it, and each of the
 # set's nodes receives it. The arm's state streams go once per control period (50 Hz), the rate
-# the executor commands at.
+# the executor commands at. The executor sends the skills' targets up to 0.5 s ahead of the arm's
+# state, and the lockstep sim keeps each until its stamp: several periods go per round trip.
 reskill_sim:
   ros__parameters:
     real_time_factor: 0.0
@@ -20,3 +21,4 @@ reskill_state_estimator:
 reskill_skill_executor:
   ros__parameters:
     estimator: protocol
+    command_lead: 0.5

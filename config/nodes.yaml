@@ -59,6 +59,9 @@ reskill_skill_executor:
     estimator: kalman              # as the state estimator's: protocol waits for 4^actions observations
     protocol_max_observations: 256 # as the state estimator's
     max_skills: 10                 # skills per task without a model (else the model's evaluation limit)
+    command_lead: 0.0              # s of robot time the skills' targets may go ahead of the arm's state:
+                                   # reskill_sim in lockstep applies a pose stamped ahead at its stamp;
+                                   # a real arm's controller on arrival, so 0 there
     judgement_timeout: 10.0        # wall s to wait for a belief, symbolic state or failure mode
     action: /reskill/execute_task
     model_topic: /reskill/model

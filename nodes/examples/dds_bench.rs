@@ -5,7 +5,8 @@
 //!
 //! `latency`: equilibrium poses published 10-13 ms apart at real_time_factor 1, each timed from
 //! publish to the first `last_desired_pose` carrying it (p50, p99). `speed`: the same open-loop
-//! episodes (sigma 2 cm, seed 1) over DDS at real_time_factor 0 and in-process, wall time each.
+//! episodes (sigma 2 cm, seed 1) in-process and over DDS at real_time_factor 0, each target sent
+//! when the state of its instant has come and then up to 0.5 s ahead, wall time each.
 
 use reskill::config::SceneConfig;
 use reskill::robot::episode::run_open_loop;
@@ -132,18 +133,25 @@ fn speed(n: u64) -> anyhow::Result<()> {
     let in_process = t.elapsed().as_secs_f64();
     let _sim = sim("0.0")?;
     let (_node, mut sim) = client("reskill_speed_bench")?;
-    let t = Instant::now();
-    let mut dds = 0;
-    for i in 0..n {
-        dds += sim.open_loop(&scene, &skills, 1, i, 0.02)? as usize;
-    }
-    let over_dds = t.elapsed().as_secs_f64();
     println!(
-        "{n} episodes (8.5 s simulated each): in-process {in_process:.1} s ({:.0} episodes/min, one thread), over DDS at real_time_factor 0 {over_dds:.1} s ({:.0} episodes/min, {:.1}x real time); successes {local} and {dds}",
-        n as f64 / in_process * 60.0,
-        n as f64 / over_dds * 60.0,
-        n as f64 * 8.5 / over_dds
+        "{n} episodes (8.5 s simulated each): in-process {in_process:.1} s ({:.0} episodes/min, one thread), successes {local}",
+        n as f64 / in_process * 60.0
     );
+    // Each target when the state of its instant has come, then sent up to 0.5 s ahead.
+    for lead in [0.0, 0.5] {
+        sim.robot.set_lead(Duration::from_secs_f64(lead));
+        let t = Instant::now();
+        let mut dds = 0;
+        for i in 0..n {
+            dds += sim.open_loop(&scene, &skills, 1, i, 0.02)? as usize;
+        }
+        let over_dds = t.elapsed().as_secs_f64();
+        println!(
+            "over DDS at real_time_factor 0, command lead {lead} s: {over_dds:.1} s ({:.0} episodes/min, {:.1}x real time), successes {dds}",
+            n as f64 / over_dds * 60.0,
+            n as f64 * 8.5 / over_dds
+        );
+    }
     Ok(())
 }
 

@@ -111,7 +111,7 @@ pub struct ClassifierNode {
 impl ClassifierNode {
     pub fn new(values: Values) -> anyhow::Result<Self> {
         let mut shell = Shell::new(NODE, &values)?;
-        let qos = ros::reliable(100);
+        let qos = ros::reliable(ros::JUDGING_DEPTH);
         let mut symbolic = subscribe(
             &mut shell.node,
             &values.string("symbolic_state_topic"),

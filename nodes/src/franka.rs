@@ -259,6 +259,10 @@ pub struct FrankaRobot {
     /// How often the held target is sent again while time passes (ns): a lockstep sim paces
     /// itself by these, and an impedance controller expects a stream anyway.
     period_ns: i64,
+    /// How far ahead of the arm's state targets may be sent (ns; [`FrankaRobot::set_lead`]).
+    lead_ns: i64,
+    /// The robot time the next command is for while commands run ahead of the state.
+    ahead_ns: i64,
     /// How long without state before the link counts as lost.
     timeout: Duration,
     /// A refused target or a gripper goal that could not be sent: the skill ends with it.
@@ -310,8 +314,9 @@ impl FrankaRobot {
                 .map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))
         };
         let eq = topic(node, &names.equilibrium_pose, PoseStamped::type_name())?;
+        // Deep enough for a lead's worth of poses sent at once (a second at 50 Hz).
         let equilibrium = node
-            .create_publisher(&eq, None)
+            .create_publisher(&eq, Some(ros::reliable(100)))
             .map_err(|e| anyhow::anyhow!("publisher: {e:?}"))?;
         let js = topic(node, &names.joint_states, JointState::type_name())?;
         let joint_states = sub(node, &js)?;
@@ -385,6 +390,8 @@ impl FrankaRobot {
             last_command_ns: i64::MIN / 2,
             path_length: 0.0,
             period_ns: 20_000_000,
+            lead_ns: 0,
+            ahead_ns: i64::MIN,
             error: None,
             commands,
             rates: [Rate::default(); 3],
@@ -399,6 +406,46 @@ impl FrankaRobot {
     /// Robot time (ns): the stamp up to which every state stream has arrived.
     pub fn now_ns(&self) -> i64 {
         self.joints_ns.min(self.tcp_ns).min(self.width_ns)
+    }
+
+    /// Sends the targets of a stretch of control periods up to `lead` ahead of the arm's state,
+    /// rather than each when the state of its instant has come: for `reskill_sim` in lockstep,
+    /// which keeps a pose stamped ahead until its stamp, so several periods go per round trip.
+    /// A real arm's controller applies each pose on arrival: there the lead must be 0.
+    pub fn set_lead(&mut self, lead: Duration) {
+        self.lead_ns = lead.as_nanos().min(i64::MAX as u128) as i64;
+    }
+
+    /// The robot time a command is for: the state's, or ahead of it while the targets are sent
+    /// ahead.
+    pub fn command_ns(&self) -> i64 {
+        self.now_ns().max(self.ahead_ns)
+    }
+
+    /// Waits until the arm's state has reached the commands sent ahead: before the state is
+    /// read, an event is stamped or a gripper goal is sent.
+    pub fn catch_up(&mut self) -> Result<(), RobotError> {
+        if self.ahead_ns > self.now_ns() {
+            self.wait_for_state(self.ahead_ns)?;
+        }
+        self.ahead_ns = i64::MIN;
+        Ok(())
+    }
+
+    /// [`FrankaRobot::catch_up`] for a gripper goal; when the state does not come, the skill
+    /// ends with why.
+    fn caught_up(&mut self) -> bool {
+        match self.catch_up() {
+            Ok(()) => true,
+            Err(e) => {
+                let why = match e {
+                    RobotError::Link(why) => why,
+                    e => e.to_string(),
+                };
+                self.error = self.error.take().or(Some(why));
+                false
+            }
+        }
     }
 
     /// Takes every state message that has arrived.
@@ -523,7 +570,7 @@ impl FrankaRobot {
     }
 
     fn publish_target(&mut self) {
-        let now = self.now_ns();
+        let now = self.command_ns();
         self.last_command_ns = now;
         if !self.commands {
             return;
@@ -580,6 +627,7 @@ impl FrankaRobot {
     /// Homes the gripper (franka_gripper's `homing`: the fingers open fully to calibrate the
     /// width), holding the arm while it runs.
     pub fn home(&mut self) -> Result<(), RobotError> {
+        self.catch_up()?;
         let goal = HomingGoal::default();
         let goal_id = self
             .gripper_goal(&self.homing, goal, "homing")
@@ -600,7 +648,9 @@ impl FrankaRobot {
                     Err(RobotError::Link(format!("homing failed: {}", r.error)))
                 };
             }
+            // In step with the state: how far robot time runs hangs on when the result comes.
             self.advance(0.02)?;
+            self.catch_up()?;
         }
         Err(RobotError::Link(format!(
             "no homing result within {HOMING_TIMEOUT:?}"
@@ -671,8 +721,9 @@ impl FrankaRobot {
     /// take to get there is at least one control period and at most `MAX_COMMAND_DT`, so that
     /// robot time that jumped (a state stream's clock) cannot make a long step look slow.
     fn refusal(&self, target: &Isometry3<f64>) -> Option<String> {
-        let dt =
-            (self.now_ns() - self.target_ns).clamp(self.period_ns, MAX_COMMAND_DT_NS) as f64 * 1e-9;
+        let dt = (self.command_ns() - self.target_ns).clamp(self.period_ns, MAX_COMMAND_DT_NS)
+            as f64
+            * 1e-9;
         self.limits.refusal(target, &self.target, &self.tcp, dt)
     }
 
@@ -688,6 +739,8 @@ impl FrankaRobot {
         // A grasp of an earlier episode says nothing of the next.
         self.grasp_result = None;
         self.grasp_missed = None;
+        // Whatever was sent ahead, the arm holds from the state's instant.
+        self.ahead_ns = i64::MIN;
         self.target = self.tcp;
         self.target_ns = self.now_ns();
         self.path_length = 0.0;
@@ -703,6 +756,7 @@ impl FrankaRobot {
         self.timeout = timeout;
         let r = self.wait_for_state(0);
         self.timeout = saved;
+        self.ahead_ns = i64::MIN;
         self.target = self.tcp;
         self.target_ns = self.now_ns();
         r
@@ -733,11 +787,14 @@ impl Robot for FrankaRobot {
             return;
         }
         self.target = target;
-        self.target_ns = self.now_ns();
+        self.target_ns = self.command_ns();
         self.publish_target();
     }
 
     fn gripper_move(&mut self, width: f64, speed: f64) {
+        if !self.caught_up() {
+            return;
+        }
         let goal = MoveGoal { width, speed };
         self.grasp_result = None;
         let sent = self.gripper_goal(&self.moves, goal, "move");
@@ -748,6 +805,9 @@ impl Robot for FrankaRobot {
     /// names the width the handle should leave between them (the skills' `width`, 0, is where
     /// the in-process simulator drives the fingers), so its result says whether they hold it.
     fn gripper_grasp(&mut self, _width: f64, speed: f64, force: f64) {
+        if !self.caught_up() {
+            return;
+        }
         let goal = GraspGoal {
             width: self.grasp_check.width,
             epsilon: self.grasp_check.epsilon,
@@ -768,16 +828,23 @@ impl Robot for FrankaRobot {
         if let Some(e) = self.error.take() {
             return Err(RobotError::Link(e));
         }
-        let deadline = self.now_ns() + (duration * 1e9).round() as i64;
+        let deadline = self.command_ns() + (duration * 1e9).round() as i64;
         loop {
-            let now = self.now_ns();
-            if now >= deadline {
+            let t = self.command_ns();
+            if t >= deadline {
                 return Ok(());
             }
-            if now >= self.last_command_ns + self.period_ns {
+            if t >= self.last_command_ns + self.period_ns {
                 self.publish_target();
             }
-            self.wait_for_state(now + 1)?;
+            if self.lead_ns > 0 {
+                // A lockstep sim steps a period on each command: the next is for a period on,
+                // and waits only for the state to come within the lead of it.
+                self.ahead_ns = t + self.period_ns;
+                self.wait_for_state(self.ahead_ns - self.lead_ns)?;
+            } else {
+                self.wait_for_state(t + 1)?;
+            }
         }
     }
 

@@ -124,7 +124,7 @@ pub struct MonitorNode {
 impl MonitorNode {
     pub fn new(values: Values) -> anyhow::Result<Self> {
         let mut shell = Shell::new(NODE, &values)?;
-        let qos = ros::reliable(100);
+        let qos = ros::reliable(ros::JUDGING_DEPTH);
         let mut beliefs = subscribe(
             &mut shell.node,
             &values.string("belief_topic"),

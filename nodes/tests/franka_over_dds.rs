@@ -52,6 +52,11 @@ fn the_nominal_skills_over_dds_match_the_in_process_rollout() {
     let n = 100;
     let (mut dds, mut local, mut same) = (0, 0, 0);
     for i in 0..n {
+        // The second half sends each skill's targets up to half a second ahead, as the
+        // evaluation does: the sim keeps each until its stamp.
+        if i == n / 2 {
+            sim.robot.set_lead(Duration::from_secs_f64(0.5));
+        }
         let over_dds = sim.open_loop(&scene, &skills, 1, i, 0.02).unwrap();
         let in_process = run_open_loop(&scene, &skills, &handle, 0.02, 1, i)
             .unwrap()
@@ -61,8 +66,8 @@ fn the_nominal_skills_over_dds_match_the_in_process_rollout() {
         same += (over_dds == in_process) as usize;
     }
     eprintln!("sigma 2 cm, {n} episodes: over DDS {dds}, in-process {local}, same outcome {same}");
-    // Lockstep at real_time_factor 0 applies every command at the step it was meant for, so
-    // each episode is the in-process one.
+    // Lockstep at real_time_factor 0 applies every command at the step it was meant for, sent
+    // ahead or not, so each episode is the in-process one.
     assert_eq!(
         same, n as usize,
         "over DDS {dds} successes, in-process {local}"

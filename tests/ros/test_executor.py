@@ -603,6 +603,15 @@ def test_the_trainer_killed_mid_training_is_restarted_and_resume_ends_with_the_s
     assert out.read_bytes() == straight.read_bytes()
 
 
+def test_a_command_lead_past_what_the_sim_keeps_is_refused(ros_domain):
+    """The sim keeps a pose stamped at most 1 s ahead: a longer lead stops the executor at start,
+    naming the parameter."""
+    p = start([str(BIN / "reskill_skill_executor"), "--ros-args", "-p", "command_lead:=2.0"],
+              ros_domain, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 2 and "command_lead" in err and "0 to 1 s" in err, (p.returncode, err)
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--model", "/no/such/model.json"], "/no/such/model.json"),
     (["--params", "/no/such/params.yaml"], "/no/such/params.yaml"),

@@ -43,6 +43,8 @@ class Cell:
 
     def __init__(self, domain, work, executor, model=None):
         params = work / f"executor-{len(list(work.iterdir()))}.yaml"
+        # As on a real cell, whose controller applies each pose on arrival: no targets ahead.
+        executor = {"command_lead": 0.0, **executor}
         params.write_text(yaml.safe_dump(
             {"reskill_skill_executor": {"ros__parameters": executor}}))
         argv = [str(BIN / "reskill"), "launch", "--logs", str(work / f"logs-{params.stem}"),

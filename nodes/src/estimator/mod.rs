@@ -77,7 +77,7 @@ impl EstimatorNode {
     pub fn new(values: Values) -> anyhow::Result<Self> {
         let context = ros::context()?;
         let mut node = ros::node(&context, NODE, &values, read_at_start)?;
-        let qos = ros::reliable(100);
+        let qos = ros::reliable(ros::JUDGING_DEPTH);
         let s = |n: &str| values.string(n);
         let mut joint_states = subscribe(
             &mut node,

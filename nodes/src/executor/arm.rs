@@ -174,7 +174,8 @@ impl Arm {
             ros::reliable(10),
         )?;
         let base_frame = format!("{}_link0", names.arm_id);
-        let robot = FrankaRobot::new(node, &names, limits.clone(), grasp, dry_run.is_none())?;
+        let mut robot = FrankaRobot::new(node, &names, limits.clone(), grasp, dry_run.is_none())?;
+        robot.set_lead(Duration::from_secs_f64(values.double("command_lead")));
         let rates = MinRates {
             arm: values.double("min_state_rate"),
             gripper: values.double("min_gripper_rate"),
@@ -388,7 +389,9 @@ impl Arm {
                 robot: &mut self.robot,
                 stop: &job.stop,
             };
-            let ran = policy.run(&choice, &self.task, &mut arm, &belief, &mut rng);
+            let ran = policy
+                .run(&choice, &self.task, &mut arm, &belief, &mut rng)
+                .and_then(|()| self.robot.catch_up());
             self.event(
                 kind,
                 &name,
@@ -625,6 +628,7 @@ impl Arm {
     /// longer), and episodes through the nodes repeat. A stream that stalls for
     /// `JUDGEMENT_STALL` is not waited on further: the arm holds on in robot time.
     fn judged(&mut self, actions: u32, job: &Job, judge: bool) -> Result<Judged, Halt> {
+        self.robot.catch_up()?;
         let after = self.robot.now_ns();
         let needed = if self.protocol {
             4u64.saturating_pow(actions).min(self.max_observations)
@@ -638,6 +642,13 @@ impl Arm {
         let mut heard_ns = i64::MIN;
         let mut heard_observations = 0;
         let step_ns = (self.task.scene.physics.dt * 1e9) as i64;
+        let lacking = |n: u64| (n as i64).saturating_mul(step_ns);
+        // Robot time runs on to here whatever is heard: the belief decided on is stamped no
+        // sooner than `earliest` below, and decided on `lag` after. The arm's commands up to it
+        // may go ahead of its state.
+        let sure_ns = after
+            .saturating_add(lacking(needed.saturating_sub(3)))
+            .saturating_add(lag);
         let mut belief: Option<Belief> = None;
         let mut symbolic: Option<SymbolicState> = None;
         let mut mode: Option<FailureMode> = None;
@@ -697,6 +708,8 @@ impl Arm {
                     let judged =
                         !judge || mode.is_some() || symbolic.as_ref().is_some_and(|s| !s.failure);
                     if judged {
+                        // The next skill starts from the state of this instant.
+                        self.robot.catch_up()?;
                         return Ok(Judged {
                             belief: b.clone(),
                             symbolic,
@@ -712,7 +725,6 @@ impl Arm {
                 // per observation the latest belief heard still lacked: the arm runs on until
                 // it could have come.
                 None => {
-                    let lacking = |n: u64| (n as i64).saturating_mul(step_ns);
                     let mut earliest = after + lacking(needed.saturating_sub(3));
                     if heard_observations > 0 {
                         let still = needed.saturating_sub(heard_observations);
@@ -733,6 +745,10 @@ impl Arm {
                 stop: &job.stop,
             }
             .advance(HOLD_STEP)?;
+            // Past `sure_ns` robot time runs on by what has been heard: a period at a time.
+            if self.robot.command_ns() >= sure_ns {
+                self.robot.catch_up()?;
+            }
         }
         let from = match waiting {
             "belief" => "reskill_state_estimator",

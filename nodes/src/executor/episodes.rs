@@ -149,8 +149,9 @@ impl SimEpisodes {
     }
 
     /// Episode `index` of `seed` with perception noise `sigma`: the nominal skills, open-loop
-    /// on the first observation, as `episode::run_open_loop` runs them in-process. Whether the
-    /// door opened.
+    /// on the first observation, as `episode::run_open_loop` runs them in-process, their
+    /// targets sent ahead by the robot's lead ([`FrankaRobot::set_lead`]). Whether the door
+    /// opened.
     pub fn open_loop(
         &mut self,
         scene: &SceneConfig,
@@ -170,6 +171,8 @@ impl SimEpisodes {
                 &skills.timing,
                 &scene.gripper,
             )?;
+            // The next skill starts from the state at this one's end.
+            self.robot.catch_up()?;
         }
         let end = self.robot.now_ns();
         self.door_open(end)

@@ -5,7 +5,9 @@
 //! action as the protocol has it), the precondition monitor's symbolic state of that belief
 //! and, on a failure, the failure classifier's mode. It runs the skills on the arm through the
 //! `Robot` trait over franka_ros2's names ([`FrankaRobot`]), logs each skill's start and end on
-//! `/reskill/skill_events`, gives feedback per skill and follows `/reskill/model`.
+//! `/reskill/skill_events`, gives feedback per skill and follows `/reskill/model`. With
+//! `command_lead`, for a lockstep sim only, the targets go ahead of the arm's state where no
+//! decision waits on it.
 //!
 //! The episode runs on a worker thread that owns the arm and the judgement topics; the node's
 //! loop serves the action (cancel, results) and the model. Cancel stops the arm where it is:
@@ -155,6 +157,17 @@ pub fn declared() -> Vec<Declared> {
             name: "min_gripper_rate",
             default: Double(10.0),
             check: params::positive,
+        },
+        // reskill_sim in lockstep keeps a pose stamped ahead until its stamp, so the skills'
+        // targets may go this far (s of robot time) ahead of the arm's state; a real arm applies
+        // each on arrival, so 0 there.
+        Declared {
+            name: "command_lead",
+            default: Double(0.0),
+            check: |v| match v {
+                ParameterValue::Double(x) if (0.0..=1.0).contains(x) => Ok(()),
+                _ => Err("must be 0 to 1 s (reskill_sim keeps a pose at most 1 s ahead)".into()),
+            },
         },
         // A dry run plans each goal's skills and publishes them as paths; the arm and the
         // gripper are sent nothing.

@@ -75,8 +75,9 @@ impl Preflight {
                 }
             }
             // A lockstep sim's streams come as its time passes, and time passes as the arm is
-            // commanded: hold it.
-            if !connected || robot.advance(HOLD_STEP).is_err() {
+            // commanded: hold it, in step with the state (the detector reports in wall time).
+            let held = robot.advance(HOLD_STEP).and_then(|()| robot.catch_up());
+            if !connected || held.is_err() {
                 std::thread::sleep(Duration::from_millis(10));
             }
         }

@@ -22,6 +22,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+/// How many samples the judging nodes' readers keep: a lockstep sim sent its commands ahead
+/// runs through a skill (seconds of sim time, hundreds of samples) without waiting for them.
+pub const JUDGING_DEPTH: usize = 1000;
+
 /// Reliable, volatile, the last `depth` samples: commands and state streams (rclpy's default).
 pub fn reliable(depth: usize) -> QosProfile {
     QosProfile::publisher_default()
