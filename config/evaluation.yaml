@@ -5,8 +5,9 @@
 # executor, which waits for the 4^actions observations that estimate averages. /clock goes at
 # 1 Hz of sim time (about 50 Hz of wall time in lockstep): no node decides by it, and each of the
 # set's nodes receives it. The arm's state streams go once per control period (50 Hz), the rate
-# the executor commands at. The executor sends the skills' targets up to 0.5 s ahead of the arm's
-# state, and the lockstep sim keeps each until its stamp: several periods go per round trip.
+# the executor commands at. The executor's command_lead stays 0 here: at 0.5 s the episodes run
+# about twice as fast, but the bags recorded so have not always replayed to their live beliefs
+# (README, commands sent ahead in lockstep).
 reskill_sim:
   ros__parameters:
     real_time_factor: 0.0
@@ -21,4 +22,3 @@ reskill_state_estimator:
 reskill_skill_executor:
   ros__parameters:
     estimator: protocol
-    command_lead: 0.5
