@@ -320,14 +320,13 @@ pub fn replay(bag: &Bag, model: &Loaded, estimator: Option<&Values>) -> anyhow::
             }
             Recorded::Belief(_) => continue,
             Recorded::Input(input) => {
-                let made = match estimate.as_mut().map(|e| e.take(input, *published)) {
-                    Some(Ok(made)) => made,
-                    Some(Err((what, why))) => {
-                        refuse(&mut report, format!("{what}: {why}"));
-                        Vec::new()
-                    }
-                    None => Vec::new(),
-                };
+                let (made, refused) = estimate
+                    .as_mut()
+                    .map(|e| e.take(input, *published))
+                    .unwrap_or_default();
+                if let Some((what, why)) = refused {
+                    refuse(&mut report, format!("{what}: {why}"));
+                }
                 if let Input::Event(e) = input {
                     if e.kind == SkillEvent::KIND_TASK && e.start {
                         task_start_ns.get_or_insert(e.header.stamp.to_nanos());

@@ -483,12 +483,53 @@ const HELD: usize = 10_000;
 /// How far ahead of the joint states' latest stamp another input may be stamped (ns).
 const AHEAD_OF_CLOCK_NS: i64 = 1_000_000_000;
 
+/// An input refused: what it was, and what was wrong with it.
+pub type Refusal = (&'static str, String);
+
+/// A measured stream: its latest stamp, the spacing of its last two and when the latest came
+/// (ns).
+#[derive(Clone, Copy, Debug)]
+struct Stream {
+    latest_ns: i64,
+    spacing_ns: i64,
+    came_ns: i64,
+}
+
+impl Default for Stream {
+    fn default() -> Self {
+        Stream {
+            latest_ns: i64::MIN,
+            spacing_ns: i64::MAX,
+            came_ns: i64::MIN,
+        }
+    }
+}
+
+impl Stream {
+    fn saw(&mut self, stamp: i64, now_ns: i64) {
+        if stamp > self.latest_ns {
+            self.spacing_ns = stamp.saturating_sub(self.latest_ns);
+            self.latest_ns = stamp;
+        }
+        self.came_ns = now_ns;
+    }
+
+    /// Whether its sample of `clock` is still on its way: it comes at least once a `period`
+    /// and came since `since`. DDS delivers a writer's samples in order, so once that sample
+    /// has come, so has every earlier one.
+    fn owes(&self, clock: i64, period: i64, since: i64) -> bool {
+        self.came_ns >= since && self.spacing_ns <= period && self.latest_ns < clock
+    }
+}
+
 /// The estimator without DDS: its inputs as messages, a belief per joint state (at most one
 /// per `rate` period). Inputs are applied in the order of their stamps, the joint states
 /// being the clock: once a joint state of a later instant has come, an instant's inputs are
 /// waited for `reorder_window` more (DDS may deliver messages of different topics in another
-/// order than they were published), so a belief holds everything measured at its instant and
-/// before. What comes after that is applied as it comes. The node feeds it what arrives when
+/// order than they were published), and up to ten times that while a stream that comes as often
+/// as the joint states lacks its sample of the later instant (a busy machine delays some topics
+/// more than others), so a belief holds everything measured at its instant and before. What
+/// comes after that is applied as it comes. The node feeds it what arrives when
 /// it arrives, `reskill replay` a bag's messages when they were published, and both make the
 /// same beliefs.
 pub struct Estimator {
@@ -503,6 +544,8 @@ pub struct Estimator {
     clock_ns: Option<i64>,
     passes: VecDeque<(i64, i64)>,
     released_ns: i64,
+    /// The measured streams (by [`Checked::rank`]): what each has delivered.
+    streams: [Stream; 4],
     window_ns: i64,
     joint_names: Vec<String>,
     measurement_sigma: f64,
@@ -540,6 +583,7 @@ impl Estimator {
             clock_ns: None,
             passes: VecDeque::new(),
             released_ns: i64::MIN,
+            streams: Default::default(),
             window_ns: (values.double("reorder_window") * 1e9) as i64,
             joint_names: (1..=7).map(|i| format!("{arm}_joint{i}")).collect(),
             measurement_sigma: values.double("measurement_sigma"),
@@ -549,16 +593,37 @@ impl Estimator {
         })
     }
 
-    /// Takes `input`, come at `now_ns`: the beliefs let out by then, or what was wrong with it.
-    pub fn take(
-        &mut self,
-        input: &Input,
-        now_ns: i64,
-    ) -> Result<Vec<Belief>, (&'static str, String)> {
+    /// Takes `input`, come at `now_ns` after what was taken before: the beliefs let out by then,
+    /// and what was wrong with `input` if it is refused.
+    pub fn take(&mut self, input: &Input, now_ns: i64) -> (Vec<Belief>, Option<Refusal>) {
         let mut made = self.tick(now_ns);
+        let refused = self.hold(input, now_ns, &mut made).err();
+        made.extend(self.tick(now_ns));
+        (made, refused)
+    }
+
+    /// Takes `inputs` (in publish order), all of which had come by `now_ns`: the beliefs let out
+    /// then, and the inputs refused. Each is held before any wait ends: the node cannot tell
+    /// when each came, and on a busy machine it may read them well after they did.
+    pub fn take_arrived(
+        &mut self,
+        inputs: &[(i64, Input)],
+        now_ns: i64,
+    ) -> (Vec<Belief>, Vec<Refusal>) {
+        let mut made = Vec::new();
+        let refused = inputs
+            .iter()
+            .filter_map(|(_, input)| self.hold(input, now_ns, &mut made).err())
+            .collect();
+        made.extend(self.tick(now_ns));
+        (made, refused)
+    }
+
+    /// Holds `input` until its instant's wait ends, or applies it if that is over, into `made`.
+    fn hold(&mut self, input: &Input, now_ns: i64, made: &mut Vec<Belief>) -> Result<(), Refusal> {
         let checked = self.check(input).map_err(|why| (input.what(), why))?;
         let Some(checked) = checked else {
-            return Ok(made);
+            return Ok(());
         };
         let stamp = input.stamp_ns();
         let is_clock = matches!(checked, Checked::Joints(_));
@@ -583,10 +648,14 @@ impl Estimator {
             made.extend(self.finish());
             self.released_ns = i64::MIN;
             self.clock_ns = None;
+            self.streams = Default::default();
+        }
+        if let Some(stream) = self.streams.get_mut(usize::from(checked.rank())) {
+            stream.saw(stamp, now_ns);
         }
         if !is_clock && stamp < self.released_ns {
             // Late: its instant's belief is out.
-            self.apply(stamp, checked, &mut made);
+            self.apply(stamp, checked, made);
         } else {
             self.arrivals += 1;
             self.held
@@ -598,18 +667,17 @@ impl Estimator {
         }
         while self.held.len() > HELD {
             if let Some(((t, ..), c)) = self.held.pop_first() {
-                self.apply(t, c, &mut made);
+                self.apply(t, c, made);
             }
         }
-        made.extend(self.tick(now_ns));
-        Ok(made)
+        Ok(())
     }
 
     /// The beliefs whose inputs have been waited for long enough at `now_ns`.
     pub fn tick(&mut self, now_ns: i64) -> Vec<Belief> {
         let mut made = Vec::new();
         while let Some(&(at, clock)) = self.passes.front() {
-            if now_ns < at.saturating_add(self.window_ns) {
+            if now_ns < at.saturating_add(self.wait_ns(at, clock)) {
                 break;
             }
             self.passes.pop_front();
@@ -622,7 +690,22 @@ impl Estimator {
     pub fn next_release_ns(&self) -> Option<i64> {
         self.passes
             .front()
-            .map(|&(at, _)| at.saturating_add(self.window_ns))
+            .map(|&(at, clock)| at.saturating_add(self.wait_ns(at, clock)))
+    }
+
+    /// How long the instant that ends at `clock` waits after the clock passed it (`at`): the
+    /// reorder window, or while a stream as frequent as the clock still owes its sample of
+    /// `clock`, up to ten of them (a stream that has not come for that long has stopped).
+    fn wait_ns(&self, at: i64, clock: i64) -> i64 {
+        let longest = self.window_ns.saturating_mul(10);
+        let since = at.saturating_sub(longest);
+        let period = clock.saturating_sub(self.released_ns);
+        if self.released_ns > i64::MIN && self.streams.iter().any(|s| s.owes(clock, period, since))
+        {
+            longest
+        } else {
+            self.window_ns
+        }
     }
 
     /// Everything held, applied: the end of a bag.
@@ -968,7 +1051,9 @@ mod tests {
     fn run(e: &mut Estimator, inputs: &[(i64, Input)]) -> Vec<Belief> {
         let mut made: Vec<Belief> = Vec::new();
         for (arrived, input) in inputs {
-            made.extend(e.take(input, *arrived).unwrap());
+            let (beliefs, refused) = e.take(input, *arrived);
+            assert_eq!(refused, None);
+            made.extend(beliefs);
         }
         made.extend(e.finish());
         made
@@ -1042,6 +1127,91 @@ mod tests {
     }
 
     #[test]
+    fn what_had_come_when_the_node_read_is_held_before_any_wait_ends() {
+        let published = instants(12);
+        let in_order = run(&mut estimator("protocol"), &published);
+        // The node reads what comes as it comes until 30 ms, then, busy, next at 80 ms: by then
+        // instant 2's pose (published at 22 ms, come late) and everything published since.
+        let is_late = |t: i64, i: &Input| t == 20_000_002 && matches!(i, Input::Pose(_));
+        let read = |take_arrived: bool| {
+            let mut e = estimator("protocol");
+            let mut made = Vec::new();
+            let mut batch = Vec::new();
+            for (t, input) in &published {
+                if *t <= 30_000_000 && !is_late(*t, input) {
+                    made.extend(e.take(input, *t).0);
+                } else if *t < 80_000_000 {
+                    batch.push((*t, clone(input)));
+                }
+            }
+            if take_arrived {
+                let (beliefs, refused) = e.take_arrived(&batch, 80_000_000);
+                assert!(refused.is_empty());
+                made.extend(beliefs);
+            } else {
+                for (_, input) in &batch {
+                    made.extend(e.take(input, 80_000_000).0);
+                }
+            }
+            for (t, input) in published.iter().filter(|(t, _)| *t >= 80_000_000) {
+                made.extend(e.take(input, *t).0);
+            }
+            made.extend(e.finish());
+            made
+        };
+        assert_eq!(read(true), in_order);
+        // Taken one by one, instant 2's wait is over before its pose is taken.
+        assert_ne!(read(false), in_order);
+    }
+
+    #[test]
+    fn a_stream_as_frequent_as_the_clock_is_waited_for_past_the_window() {
+        let published = instants(12);
+        let in_order = run(&mut estimator("protocol"), &published);
+        // From instant 3 on, the gripper readings and the poses come 25 ms late (a busy machine
+        // delays some topics more than others), each stream in its order: past the 5 ms
+        // window, within ten.
+        let delayed = |t: i64, i: &Input| {
+            let late = t >= 30_000_000 && matches!(i, Input::Gripper(_) | Input::Pose(_));
+            t + if late { 25_000_000 } else { 0 }
+        };
+        let mut slow: Vec<(i64, Input)> = published
+            .iter()
+            .map(|(t, i)| (delayed(*t, i), clone(i)))
+            .collect();
+        slow.sort_by_key(|(t, _)| *t);
+        assert_eq!(run(&mut estimator("protocol"), &slow), in_order);
+        // A stream that stops holds the instants for ten windows at most: the door's sensing
+        // stops after instant 4, and by the last input as many beliefs are out as without
+        // the stop.
+        let out = |inputs: &[(i64, Input)]| {
+            let mut e = estimator("protocol");
+            let made: usize = inputs.iter().map(|(t, i)| e.take(i, *t).0.len()).sum();
+            made
+        };
+        let stopped: Vec<(i64, Input)> = instants(30)
+            .into_iter()
+            .filter(|(t, i)| *t < 50_000_000 || !matches!(i, Input::Door(_)))
+            .collect();
+        assert_eq!(out(&stopped), out(&instants(30)));
+    }
+
+    #[test]
+    fn a_refused_input_keeps_the_beliefs_let_out_when_it_came() {
+        let mut e = estimator("protocol");
+        let published = instants(2);
+        for (t, input) in &published {
+            assert_eq!(e.take(input, *t), (vec![], None));
+        }
+        let mut pose = PoseStamped::default();
+        pose.header.stamp = Time::from_nanos(15_000_000);
+        pose.pose.position.x = f64::NAN;
+        let (made, refused) = e.take(&Input::Pose(Box::new(pose)), 20_000_000);
+        assert_eq!(made.len(), 1, "instant 0's belief");
+        assert_eq!(refused.map(|r| r.1), Some("not a finite pose".to_string()));
+    }
+
+    #[test]
     fn the_next_release_is_when_the_held_instants_window_ends() {
         let mut e = estimator("kalman");
         assert_eq!(e.next_release_ns(), None);
@@ -1053,7 +1223,7 @@ mod tests {
             .position(|(t, i)| *t >= 10_000_000 && matches!(i, Input::Joints(_)))
             .unwrap();
         for (arrived, input) in &published[..=next] {
-            assert!(e.take(input, *arrived).unwrap().is_empty());
+            assert_eq!(e.take(input, *arrived), (vec![], None));
         }
         let ends = 10_000_000 + e.window_ns;
         assert_eq!(e.next_release_ns(), Some(ends));

@@ -226,15 +226,11 @@ impl EstimatorNode {
             }
         }
         in_publish_order(&mut inputs);
-        let now = ros::now_ns();
-        for (_, input) in &inputs {
-            match self.estimator.take(input, now) {
-                Ok(beliefs) => self.publish(beliefs),
-                Err((what, why)) => self.refuse(what, why),
-            }
+        let (beliefs, refused) = self.estimator.take_arrived(&inputs, ros::now_ns());
+        for (what, why) in refused {
+            self.refuse(what, why);
         }
-        let due = self.estimator.tick(now);
-        self.publish(due);
+        self.publish(beliefs);
         !inputs.is_empty()
     }
 
