@@ -337,8 +337,11 @@ impl Recording {
     }
 }
 
-/// Records `topics` into `out` until `stop` is set or `duration` has passed; the count of
-/// messages per topic.
+/// How long a recorder stopped still takes what arrives.
+const STOP_GRACE: Duration = Duration::from_millis(100);
+
+/// Records `topics` into `out` until `stop` is set or `duration` has passed (and
+/// [`STOP_GRACE`] more); the count of messages per topic.
 pub fn record(
     out: &Path,
     topics: &[(&'static str, &'static str, Qos)],
@@ -352,6 +355,14 @@ pub fn record(
     while !stop.load(Ordering::Relaxed) && duration.is_none_or(|d| started.elapsed() < d) {
         if !recorder.drain(Some(&mut recording))? {
             std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+    // What was sent before the stop may still be on its way (a busy machine delays the
+    // readers): it is taken for STOP_GRACE more.
+    let stopped = Instant::now();
+    while stopped.elapsed() < STOP_GRACE {
+        if !recorder.drain(Some(&mut recording))? {
+            std::thread::sleep(Duration::from_millis(1));
         }
     }
     recording.finish()
