@@ -5,9 +5,9 @@
 # executor, which waits for the 4^actions observations that estimate averages. /clock goes at
 # 1 Hz of sim time (about 50 Hz of wall time in lockstep): no node decides by it, and each of the
 # set's nodes receives it. The arm's state streams go once per control period (50 Hz), the rate
-# the executor commands at. The executor's command_lead stays 0 here: at 0.5 s the episodes run
-# about twice as fast, but the bags recorded so have not always replayed to their live beliefs
-# (README, commands sent ahead in lockstep).
+# the executor commands at. The executor sends a skill's targets up to 0.5 s ahead of the arm's
+# state (command_lead), which the lockstep sim applies at their stamps: the episodes run about
+# twice as fast, every command going at the same robot time (README, commands sent ahead).
 reskill_sim:
   ros__parameters:
     real_time_factor: 0.0
@@ -22,3 +22,4 @@ reskill_state_estimator:
 reskill_skill_executor:
   ros__parameters:
     estimator: protocol
+    command_lead: 0.5
