@@ -185,13 +185,13 @@ def test_an_exact_estimate_opens_the_door_naming_each_skill(rcl, executor):
     start = events[0].header.stamp
     this = (start.sec, start.nanosec)
 
-    def named():
+    def naming():
         after = sorted(((b.header.stamp.sec, b.header.stamp.nanosec),
                         (b.task_start.sec, b.task_start.nanosec)) for b in beliefs
                        if (b.header.stamp.sec, b.header.stamp.nanosec) > this and b.actions > 0)
         return [task for _, task in after]
     # The beliefs may reach this peer after the result does (a busy machine).
-    named = wait_for(lambda: (lambda n: n if this in n else None)(named()), 20,
+    named = wait_for(lambda: (lambda n: n if this in n else None)(naming()), 20,
                      "a belief naming this task after an action", spin=rcl)
     assert set(named[named.index(this):]) == {this}, named
     # No door sensing (config/nodes.yaml): the estimator tracked the door from the arm. Where it
