@@ -5,9 +5,9 @@
 # executor, which waits for the 4^actions observations that estimate averages. /clock goes at
 # 1 Hz of sim time (about 50 Hz of wall time in lockstep): no node decides by it, and each of the
 # set's nodes receives it. The arm's state streams go once per control period (50 Hz), the rate
-# the executor commands at. The executor's command_lead stays 0 here: at 0.5 s the episodes run
-# about twice as fast and their bags replay, but two runs of the same episodes have not always
-# repeated (README, commands sent ahead in lockstep).
+# the executor commands at. The executor sends a skill's targets up to command_lead ahead of the
+# arm's state, which the lockstep sim keeps until their stamps: the episodes run about twice as
+# fast, along the same paths (README, commands sent ahead in lockstep). A real arm needs 0.
 reskill_sim:
   ros__parameters:
     real_time_factor: 0.0
@@ -22,3 +22,4 @@ reskill_state_estimator:
 reskill_skill_executor:
   ros__parameters:
     estimator: protocol
+    command_lead: 0.5

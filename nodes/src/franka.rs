@@ -154,6 +154,55 @@ impl RecentJoints {
     }
 }
 
+/// A current pose as it came, before it is checked against the joint states.
+struct PoseSample {
+    ns: i64,
+    at: Vector3<f64>,
+    rotation: Quaternion<f64>,
+    finite: bool,
+}
+
+/// The current poses checked against the joint states of their instants: a pose that came
+/// before its instant's joint states waits for them, so which poses count, and the path they
+/// trace, do not hang on which of the two streams' samples arrived first.
+#[derive(Default)]
+struct PoseCheck {
+    joints: RecentJoints,
+    unchecked: VecDeque<PoseSample>,
+    /// Poses refused for disagreeing with the joint states.
+    disagreeing: u64,
+}
+
+impl PoseCheck {
+    fn joint_state(&mut self, ns: i64, q: Joints) {
+        self.joints.push(ns, q);
+    }
+
+    fn came(&mut self, pose: PoseSample) {
+        self.unchecked.push_back(pose);
+    }
+
+    /// The next pose, in the order they came, that agrees with its instant's joint states; none
+    /// while the next waits for them (at most `POSE_WAIT_NS` ahead, `JOINTS_KEPT` poses deep).
+    fn next(&mut self) -> Option<PoseSample> {
+        loop {
+            let pose = self.unchecked.front()?;
+            let waits = self.joints.0.back().is_some_and(|(latest, _)| {
+                (1..=POSE_WAIT_NS).contains(&(pose.ns - latest))
+                    && self.unchecked.len() <= JOINTS_KEPT
+            });
+            if waits {
+                return None;
+            }
+            let pose = self.unchecked.pop_front()?;
+            if !pose.finite || self.joints.agree(pose.ns, &pose.at) {
+                return Some(pose);
+            }
+            self.disagreeing += 1;
+        }
+    }
+}
+
 /// A state stream's rate in robot time, from the stamps since counting began.
 #[derive(Clone, Copy, Debug, Default)]
 struct Rate {
@@ -189,6 +238,9 @@ const POSE_AGREEMENT: f64 = 0.01;
 const MAX_COMMAND_DT_NS: i64 = 100_000_000;
 /// How many joint states are kept to check the current poses against.
 const JOINTS_KEPT: usize = 256;
+/// How far ahead of the latest joint state (ns) a current pose waits for the joint states of its
+/// instant: one further ahead is of another clock, and is checked at once.
+const POSE_WAIT_NS: i64 = 1_000_000_000;
 
 /// The least rates (Hz of robot time) the pre-flight accepts of the state streams: the arm's
 /// (joint states, current pose) and the gripper's.
@@ -274,9 +326,7 @@ pub struct FrankaRobot {
     rates: [Rate; 3],
     /// Which of their samples were taken, in the same order.
     admission: [Admission; 3],
-    recent_joints: RecentJoints,
-    /// Current poses refused for disagreeing with the joint states.
-    disagreeing: u64,
+    poses: PoseCheck,
     /// Wakes the waits when state arrives.
     poll: Poll,
     events: Events,
@@ -396,8 +446,7 @@ impl FrankaRobot {
             commands,
             rates: [Rate::default(); 3],
             admission: [Admission::default(); 3],
-            recent_joints: RecentJoints::default(),
-            disagreeing: 0,
+            poses: PoseCheck::default(),
             poll,
             events: Events::with_capacity(8),
         })
@@ -470,7 +519,7 @@ impl FrankaRobot {
                     self.joints = q;
                     self.joints_ns = ns;
                     self.rates[0].tick(ns);
-                    self.recent_joints.push(ns, q);
+                    self.poses.joint_state(ns, q);
                 }
             } else {
                 self.joint_names_seen = m.name;
@@ -483,29 +532,16 @@ impl FrankaRobot {
             }
             let p = &m.pose.position;
             let o = &m.pose.orientation;
-            let ns = m.header.stamp.to_nanos();
             let values = [p.x, p.y, p.z, o.x, o.y, o.z, o.w];
             let norm = (o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w).sqrt();
-            let finite = values.iter().all(|v| v.is_finite()) && (norm - 1.0).abs() < 1e-3;
-            let at = Vector3::new(p.x, p.y, p.z);
-            if finite && !self.recent_joints.agree(ns, &at) {
-                self.disagreeing += 1;
-                continue;
-            }
-            if !self.admission[1].admit(ns, finite) {
-                continue;
-            }
-            let tcp = Isometry3::from_parts(
-                Translation3::from(at),
-                unit(Quaternion::new(o.w, o.x, o.y, o.z)),
-            );
-            if self.tcp_ns >= 0 {
-                self.path_length += (tcp.translation.vector - self.tcp.translation.vector).norm();
-            }
-            self.tcp = tcp;
-            self.tcp_ns = ns;
-            self.rates[1].tick(ns);
+            self.poses.came(PoseSample {
+                ns: m.header.stamp.to_nanos(),
+                at: Vector3::new(p.x, p.y, p.z),
+                rotation: Quaternion::new(o.w, o.x, o.y, o.z),
+                finite: values.iter().all(|v| v.is_finite()) && (norm - 1.0).abs() < 1e-3,
+            });
         }
+        self.check_poses();
         while let Ok(Some((m, _))) = self.gripper_states.take() {
             let width: f64 = m.position.iter().take(2).sum();
             let ns = m.header.stamp.to_nanos();
@@ -523,6 +559,22 @@ impl FrankaRobot {
             if !r.success {
                 self.grasp_missed = Some(r.error);
             }
+        }
+    }
+
+    /// Takes the current poses checked against their instants' joint states.
+    fn check_poses(&mut self) {
+        while let Some(pose) = self.poses.next() {
+            if !self.admission[1].admit(pose.ns, pose.finite) {
+                continue;
+            }
+            let tcp = Isometry3::from_parts(Translation3::from(pose.at), unit(pose.rotation));
+            if self.tcp_ns >= 0 {
+                self.path_length += (tcp.translation.vector - self.tcp.translation.vector).norm();
+            }
+            self.tcp = tcp;
+            self.tcp_ns = pose.ns;
+            self.rates[1].tick(pose.ns);
         }
     }
 
@@ -554,7 +606,7 @@ impl FrankaRobot {
 
     /// The state samples refused so far, for an error about the streams (empty when none).
     fn refusals(&self) -> String {
-        if self.disagreeing == 0 && self.admission.iter().all(|a| a.refused() == 0) {
+        if self.poses.disagreeing == 0 && self.admission.iter().all(|a| a.refused() == 0) {
             return String::new();
         }
         let [j, p, g] = self.admission.map(|a| {
@@ -565,7 +617,7 @@ impl FrankaRobot {
         });
         format!(
             "; samples refused: joint states {j}; pose {p}, {} away from the joint states' TCP; gripper {g}",
-            self.disagreeing
+            self.poses.disagreeing
         )
     }
 
@@ -885,5 +937,39 @@ mod tests {
             recent.push(10_000_000 * (k + 1), there);
         }
         assert!(!recent.agree(0, &tcp(&here)));
+    }
+
+    #[test]
+    fn a_current_pose_that_comes_before_its_joint_states_waits_for_them() {
+        let tcp = |q: &Joints| kinematics::tcp_pose(q).translation.vector;
+        let here = [0.1, -1.0, -0.2, -2.4, 0.0, 3.0, -0.9];
+        let there = [0.3, -0.7, -0.2, -2.2, 0.0, 3.1, -0.9];
+        let pose = |ns, q: &Joints| PoseSample {
+            ns,
+            at: tcp(q),
+            rotation: Quaternion::identity(),
+            finite: true,
+        };
+        let mut check = PoseCheck::default();
+        let next = |check: &mut PoseCheck| check.next().map(|p| p.ns);
+        check.joint_state(0, here);
+        check.came(pose(0, &here));
+        assert_eq!(next(&mut check), Some(0));
+        // The arm moved farther than the agreement allows within a period, and the poses of the
+        // next two instants came before their joint states: they wait, in order.
+        check.came(pose(20_000_000, &there));
+        check.came(pose(40_000_000, &there));
+        assert_eq!(next(&mut check), None);
+        check.joint_state(20_000_000, there);
+        assert_eq!(next(&mut check), Some(20_000_000));
+        assert_eq!(next(&mut check), None);
+        check.joint_state(40_000_000, there);
+        assert_eq!(next(&mut check), Some(40_000_000));
+        assert_eq!(check.disagreeing, 0);
+        // A pose of another clock, far ahead, is checked at once: it lies off the latest joints.
+        check.came(pose(5_000_000_000, &here));
+        assert_eq!(next(&mut check), None);
+        assert_eq!(check.disagreeing, 1);
+        assert!(check.unchecked.is_empty());
     }
 }

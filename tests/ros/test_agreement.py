@@ -74,17 +74,20 @@ def test_every_strategy_through_the_nodes_agrees_with_in_process(model, ros_doma
 
 
 def test_episodes_through_the_nodes_repeat(model, ros_domain, tmp_path):
-    """The executor decides at fixed robot times after its beliefs' stamps, so two runs of the
-    same episodes through the nodes (lockstep) open the same doors along the same paths, however
-    fast the judgements travelled in each. Before, the arm held for as long as they took: the
-    strategies' travel moved by a few per cent from run to run. One episode in the two runs may
-    still differ (a stall of the machine past the estimator's reorder window)."""
+    """The executor decides at fixed robot times after its beliefs' stamps, and checks each
+    current pose against the joint states of its own instant, so two runs of the same episodes
+    through the nodes (lockstep, the commands sent ahead) open the same doors along the same
+    paths, however fast the judgements and the state travelled in each. Before, the arm held for
+    as long as judgements took, and a pose that came before its joint states was checked against
+    the previous ones and could be refused: the strategies' travel moved from run to run. One
+    episode in the two runs may still differ (a stall of the machine past the estimator's reorder
+    window)."""
     n = 5
     first, second = (evaluate(model, ros_domain, tmp_path / f"logs{i}", 1, n)[0]
                      for i in range(2))
     differing = [(a, b) for a, b in zip(first, second)
                  if a["nodes_success"] != b["nodes_success"]
-                 or abs(a["nodes_cost_m"] - b["nodes_cost_m"]) > 1e-3 * a["nodes_cost_m"]]
+                 or abs(a["nodes_cost_m"] - b["nodes_cost_m"]) > 1e-6 * a["nodes_cost_m"]]
     assert len(differing) <= 1, differing
     for a, b in differing:
         assert abs(a["nodes_success"] - b["nodes_success"]) * n <= 1 + 1e-9, (a, b)
