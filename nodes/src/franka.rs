@@ -787,12 +787,14 @@ impl FrankaRobot {
     /// Holds the arm where it is now and starts counting its path afresh: for a new episode,
     /// a stop, or a robot whose clock started again.
     pub fn hold(&mut self) {
+        // A lockstep sim runs on through the targets sent ahead of the state: the arm holds where
+        // they leave it, not back where the state last was (unless the state stopped coming).
+        let _ = self.catch_up();
+        self.ahead_ns = i64::MIN;
         self.drain();
         // A grasp of an earlier episode says nothing of the next.
         self.grasp_result = None;
         self.grasp_missed = None;
-        // Whatever was sent ahead, the arm holds from the state's instant.
-        self.ahead_ns = i64::MIN;
         self.target = self.tcp;
         self.target_ns = self.now_ns();
         self.path_length = 0.0;
