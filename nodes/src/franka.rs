@@ -788,8 +788,13 @@ impl FrankaRobot {
     /// a stop, or a robot whose clock started again.
     pub fn hold(&mut self) {
         // A lockstep sim runs on through the targets sent ahead of the state: the arm holds where
-        // they leave it, not back where the state last was (unless the state stopped coming).
+        // they leave it, not back where the state last was. It runs them faster than real time,
+        // so the state is waited for no longer than the lead: a sim that stopped (a lost link)
+        // does not hold up the goal's end.
+        let saved = self.timeout;
+        self.timeout = saved.min(Duration::from_nanos(self.lead_ns.max(0) as u64));
         let _ = self.catch_up();
+        self.timeout = saved;
         self.ahead_ns = i64::MIN;
         self.drain();
         // A grasp of an earlier episode says nothing of the next.
