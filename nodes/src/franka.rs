@@ -580,17 +580,22 @@ impl FrankaRobot {
 
     /// Waits until every state stream has reached `t_ns`.
     pub fn wait_for_state(&mut self, t_ns: i64) -> Result<(), RobotError> {
+        self.wait_for_state_within(t_ns, self.timeout)
+    }
+
+    /// [`FrankaRobot::wait_for_state`] for at most `timeout`.
+    fn wait_for_state_within(&mut self, t_ns: i64, timeout: Duration) -> Result<(), RobotError> {
         let start = Instant::now();
         loop {
             self.drain();
             if self.now_ns() >= t_ns {
                 return Ok(());
             }
-            if start.elapsed() > self.timeout {
+            if start.elapsed() > timeout {
                 return Err(RobotError::Link(format!(
                     "no robot state up to t = {:.3} s for {:?} (latest joint state {:.3} s, pose {:.3} s, gripper {:.3} s){}",
                     t_ns as f64 * 1e-9,
-                    self.timeout,
+                    timeout,
                     self.joints_ns as f64 * 1e-9,
                     self.tcp_ns as f64 * 1e-9,
                     self.width_ns as f64 * 1e-9,
@@ -791,10 +796,10 @@ impl FrankaRobot {
         // they leave it, not back where the state last was. It runs them faster than real time,
         // so the state is waited for no longer than the lead: a sim that stopped (a lost link)
         // does not hold up the goal's end.
-        let saved = self.timeout;
-        self.timeout = saved.min(Duration::from_nanos(self.lead_ns.max(0) as u64));
-        let _ = self.catch_up();
-        self.timeout = saved;
+        if self.ahead_ns > self.now_ns() {
+            let lead = Duration::from_nanos(self.lead_ns.max(0) as u64);
+            let _ = self.wait_for_state_within(self.ahead_ns, self.timeout.min(lead));
+        }
         self.ahead_ns = i64::MIN;
         self.drain();
         // A grasp of an earlier episode says nothing of the next.
@@ -811,10 +816,7 @@ impl FrankaRobot {
 
     /// The latest state is current once every stream has a stamp.
     pub fn connect(&mut self, timeout: Duration) -> Result<(), RobotError> {
-        let saved = self.timeout;
-        self.timeout = timeout;
-        let r = self.wait_for_state(0);
-        self.timeout = saved;
+        let r = self.wait_for_state_within(0, timeout);
         self.ahead_ns = i64::MIN;
         self.target = self.tcp;
         self.target_ns = self.now_ns();
